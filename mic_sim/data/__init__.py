@@ -1,0 +1,1 @@
+"""mic_sim.data"""
