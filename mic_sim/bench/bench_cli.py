@@ -1,0 +1,221 @@
+"""``mic-sim bench run`` / ``mic-sim bench report``: the grid runner and the report writer.
+
+The benchmark's real parts are reached through a *hooks module* (``--hooks``, env
+``MIC_SIM_BENCH_HOOKS``, default :data:`DEFAULT_HOOKS`) that defines
+
+- ``bench_cell(cell) -> dict`` (required; see :mod:`mic_sim.bench.executors`),
+- ``bench_set_metrics(task, method, rows, load_arrays) -> dict`` (FID / Diversity / R-precision),
+- ``bench_method_meta(method) -> dict`` and ``bench_task_meta(task) -> dict`` (labels, deviations),
+- ``bench_scene_plot(ax, task, info)`` (draws the scene under the stick figures).
+
+Only ``bench_cell`` is required; the others are used when present.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import os
+import shlex
+import sys
+from pathlib import Path
+
+from .grid import TABLES, BenchConfig
+from .runner import run_bench
+from .store import ResultStore
+
+DEFAULT_HOOKS = "mic_sim.bench.hooks"
+OPTIONAL_HOOKS = ("bench_set_metrics", "bench_method_meta", "bench_task_meta", "bench_scene_plot")
+
+
+def _hooks_name(args) -> str:
+    return args.hooks or os.environ.get("MIC_SIM_BENCH_HOOKS") or DEFAULT_HOOKS
+
+
+def load_hooks(name: str) -> dict:
+    try:
+        module = importlib.import_module(name)
+    except ModuleNotFoundError as err:
+        raise SystemExit(f"bench: cannot import hooks module {name!r} ({err}); pass --hooks MODULE") from err
+    if not callable(getattr(module, "bench_cell", None)):
+        raise SystemExit(f"bench: hooks module {name!r} defines no bench_cell(cell) function")
+    return {h: getattr(module, h, None) for h in OPTIONAL_HOOKS}
+
+
+def _tables(text: str) -> tuple[str, ...]:
+    names = tuple(t.strip() for t in text.split(",") if t.strip())
+    unknown = [n for n in names if n not in TABLES]
+    if unknown:
+        raise argparse.ArgumentTypeError(f"unknown table(s) {unknown}; known: {','.join(TABLES)}")
+    return names
+
+
+def _config_from_args(args) -> BenchConfig:
+    extra = {}
+    if args.config_json:
+        extra = json.loads(Path(args.config_json).read_text())
+        if not isinstance(extra, dict):
+            raise SystemExit("--config-json must hold a JSON object")
+    return BenchConfig(
+        tables=args.tables,
+        seed=args.seed,
+        samples=args.samples,
+        steps=args.steps,
+        quick=args.quick,
+        prior=args.prior,
+        device=args.device,
+        method_configs=extra.pop("method_configs", {}),
+        task_configs=extra.pop("task_configs", {}),
+        extra=extra,
+    )
+
+
+def _store(args) -> ResultStore:
+    run = args.run or ("quick" if getattr(args, "quick", False) else "protocol")
+    return ResultStore(Path(args.results) / run)
+
+
+def _add_common(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--results",
+        default=os.environ.get("MIC_SIM_RESULTS", "results"),
+        help="folder holding one sub-folder per run (default: results or $MIC_SIM_RESULTS)",
+    )
+    p.add_argument("--run", default=None, help="run name (default: 'quick' with --quick, else 'protocol')")
+    p.add_argument("--hooks", default=None, help=f"module with bench_cell & co. (default: {DEFAULT_HOOKS})")
+    p.add_argument(
+        "--reports",
+        "--out",
+        dest="reports",
+        default="reports",
+        help="where tables and figures go (default: reports)",
+    )
+    p.add_argument("--no-plots", action="store_true", help="tables only")
+
+
+def _add_config(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--tables", type=_tables, default=tuple(TABLES), help="comma list (default: all five)")
+    p.add_argument("--quick", action="store_true", help="a few samples per task and fewer steps (smoke run)")
+    p.add_argument("--samples", type=int, default=None, help="samples per task (default: the paper's)")
+    p.add_argument("--steps", type=int, default=None, help="DDIM steps (default: 100; --quick: 10)")
+    p.add_argument("--seed", type=int, default=10, help="base seed; per-sample seeds derive from it")
+    p.add_argument(
+        "--prior",
+        default=os.environ.get("MIC_SIM_PRIOR", "shipped"),
+        help="prior id passed to the cells (default: $MIC_SIM_PRIOR or 'shipped')",
+    )
+    p.add_argument(
+        "--device", default="cpu", help="torch device for the cells (cpu, cuda); part of the config"
+    )
+    p.add_argument(
+        "--config-json",
+        default=None,
+        help="JSON object with method_configs / task_configs / extra settings for the cells",
+    )
+
+
+def _write_reports(args, store: ResultStore, config: BenchConfig, hooks: dict) -> None:
+    from .report import write_reports
+
+    written = write_reports(
+        store,
+        config,
+        args.reports,
+        set_metrics_fn=hooks.get("bench_set_metrics"),
+        method_meta=hooks.get("bench_method_meta"),
+        task_meta=hooks.get("bench_task_meta"),
+        scene_plot=hooks.get("bench_scene_plot"),
+        plots=not args.no_plots,
+        command=args.command_line,
+    )
+    print(f"reports: {len(written)} files in {args.reports}")
+
+
+def cmd_run(args) -> int:
+    hooks_name = _hooks_name(args)
+    hooks = load_hooks(hooks_name)
+    config = _config_from_args(args)
+    store = _store(args)
+    summary = run_bench(
+        config,
+        f"{hooks_name}:bench_cell",
+        store,
+        executor=args.executor,
+        workers=args.workers,
+        progress=not args.no_progress,
+        retry_errors=args.retry_errors,
+        executor_kwargs={"address": args.ray_address} if args.executor == "ray" else None,
+    )
+    print(summary.line())
+    if summary.interrupted:
+        print("interrupted: rerun the same command to resume", file=sys.stderr)
+        return 130
+    if not args.no_report:
+        _write_reports(args, store, config, hooks)
+    return 0
+
+
+def cmd_report(args) -> int:
+    hooks = load_hooks(_hooks_name(args))
+    store = _store(args)
+    manifest = store.read_manifest()
+    if not manifest:
+        raise SystemExit(f"bench report: no run at {store.root} (run `mic-sim bench run` first)")
+    cfg = dict(manifest["config"])
+    cfg["tables"] = tuple(args.tables or cfg["tables"])
+    config = BenchConfig(**cfg)
+    _write_reports(args, store, config, hooks)
+    return 0
+
+
+def register_bench(subparsers) -> None:
+    """Add ``run`` and ``report`` to the ``bench`` command's sub-parsers."""
+    p = subparsers.add_parser("run", help="run the benchmark grid (resumable) and write reports")
+    _add_common(p)
+    _add_config(p)
+    p.add_argument(
+        "--executor",
+        choices=("process", "serial", "ray"),
+        default="process",
+        help="process: local spawn pool (default); ray: a Ray cluster (pip install 'mic-sim[ray]')",
+    )
+    p.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
+    p.add_argument("--ray-address", default=None, help="Ray cluster address (default: start a local Ray)")
+    p.add_argument("--retry-errors", action="store_true", help="recompute cells stored as errors")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-report", action="store_true", help="only fill the results store")
+    p.set_defaults(func=cmd_run, command_line=_command_line())
+
+    p = subparsers.add_parser("report", help="write tables, timing and figures of a stored run")
+    _add_common(p)
+    p.add_argument("--quick", action="store_true", help="the run named 'quick' (same as --run quick)")
+    p.add_argument("--tables", type=_tables, default=None, help="comma list (default: the run's tables)")
+    p.set_defaults(func=cmd_report, command_line=_command_line())
+
+
+def _command_line() -> str:
+    return "mic-sim " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:] else "mic-sim"
+
+
+def register(subparsers) -> None:
+    """Stand-alone wiring: ``mic-sim bench {run,report}`` (commands.py may call register_bench instead)."""
+    bench = subparsers.add_parser("bench", help="benchmark: tasks, grid runner, tables and figures")
+    register_bench(bench.add_subparsers(dest="bench_command", metavar="SUBCOMMAND"))
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m mic_sim.bench.bench_cli run ...`` (works before commands.py wires it in)."""
+    parser = argparse.ArgumentParser(prog="mic-sim bench")
+    register_bench(parser.add_subparsers(dest="bench_command", metavar="SUBCOMMAND"))
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    if argv is not None:
+        args.command_line = "mic-sim bench " + " ".join(shlex.quote(a) for a in argv)
+    return int(args.func(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

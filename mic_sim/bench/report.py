@@ -1,0 +1,438 @@
+"""Tables 1-5, the timing table and the error list, from a results store.
+
+Tables select the cells of the current grid (by key) from the store, aggregate them per
+(task, method), put the paper's printed numbers beside ours and attach footnotes generated from the
+run config, the task/method metadata callables and the store (failed or missing cells). Nothing
+here is typed per run.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+import pandas as pd
+
+from .grid import (
+    METHOD_LABELS,
+    METRIC_LABELS,
+    PAPER_PROTOCOL,
+    SET_METRICS,
+    BenchConfig,
+    TableSpec,
+    build_grid,
+    table_specs,
+)
+from .runner import bench_wall_time
+from .store import ResultStore, atomic_write_bytes
+
+# set_metrics_fn(task, method, rows, load_arrays) -> {"fid": ..., "diversity": ..., "r_prec_top3": ...}
+SetMetricsFn = Callable[[str, str, pd.DataFrame, Callable[[str], dict]], dict]
+# meta_fn(name) -> {"label": str, "deviations": [str, ...], ...}; missing keys are fine
+MetaFn = Callable[[str], dict]
+
+PAPER_SUFFIX = "_paper"
+
+
+def load_paper_table(name: str) -> pd.DataFrame:
+    """The paper's Table ``name`` ("table1".."table5") as transcribed in ``paper_tables/``."""
+    with resources.files("mic_sim.bench").joinpath(f"paper_tables/{name}.csv").open("r") as fh:
+        return pd.read_csv(fh)
+
+
+def select_cells(store_df: pd.DataFrame, config: BenchConfig) -> pd.DataFrame:
+    """The stored rows that belong to the current grid (other configs' cells are ignored)."""
+    if store_df.empty:
+        return store_df
+    keys = {c.key for c in build_grid(config)}
+    return store_df[store_df["key"].isin(keys)].reset_index(drop=True)
+
+
+def aggregate(
+    rows: pd.DataFrame,
+    spec: TableSpec,
+    config: BenchConfig,
+    set_metrics_fn: SetMetricsFn | None = None,
+    store: ResultStore | None = None,
+) -> pd.DataFrame:
+    """One row per (task, method) of ``spec``: sample means over the successful cells.
+
+    ``unsucc`` = 1 - mean(success) and ``pass`` = mean(passed) (Sec. 4 "Metrics"); set-level metrics
+    (FID, Diversity, R-precision) come from ``set_metrics_fn`` on the same cells.
+    """
+    out = []
+    for task, method in spec.rows:
+        sel = rows[(rows["task"] == task) & (rows["method"] == method)] if len(rows) else rows
+        ok = sel[sel["status"] == "ok"] if len(sel) else sel
+        rec = {
+            "task": task,
+            "method": method,
+            "n": len(ok),
+            "n_error": int((sel["status"] != "ok").sum()) if len(sel) else 0,
+            "n_planned": config.n_samples(task),
+        }
+
+        def mean(col, ok=ok):
+            return float(ok[col].astype(float).mean()) if len(ok) and col in ok else math.nan
+
+        rec["skating"] = mean("skating")
+        rec["max_acc"] = mean("max_acc")
+        rec["c_err"] = mean("c_err")
+        rec["unsucc"] = 1.0 - mean("success")
+        rec["pass"] = mean("passed")
+        if any(m in spec.metrics for m in SET_METRICS):
+            vals = {}
+            if set_metrics_fn is not None and len(ok):
+                ok_sorted = ok.sort_values("sample").reset_index(drop=True)
+                loader = store.load_arrays if store is not None else (lambda key: {})
+                vals = set_metrics_fn(task, method, ok_sorted, loader) or {}
+            for m in SET_METRICS:
+                rec[m] = float(vals[m]) if m in vals and vals[m] is not None else math.nan
+        out.append(rec)
+    return pd.DataFrame(out)
+
+
+@dataclass
+class Table:
+    spec: TableSpec
+    data: pd.DataFrame  # tidy: task, method, label, n..., metric, metric_paper, notes
+    footnotes: list[str] = field(default_factory=list)
+
+    def display(self) -> pd.DataFrame:
+        """The printed layout: Task, Method, then each metric as ours / paper, then notes."""
+        d = self.data
+        cols = {
+            "Task": d["task"],
+            "Method": d["label"],
+            "n": d["n"].astype(str) + "/" + d["n_planned"].astype(str),
+        }
+        for m in self.spec.metrics:
+            cols[f"{METRIC_LABELS[m]} ours"] = d[m].map(_fmt)
+            cols[f"{METRIC_LABELS[m]} paper"] = d[m + PAPER_SUFFIX].map(_fmt)
+        cols["Notes"] = d["notes"]
+        return pd.DataFrame(cols)
+
+
+def _fmt(x) -> str:
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "–"
+    return f"{float(x):.3f}"
+
+
+def _label(method: str, meta: dict) -> str:
+    return str(meta.get("label") or METHOD_LABELS.get(method, method))
+
+
+def protocol_footnotes(config: BenchConfig, spec: TableSpec) -> list[str]:
+    """Run-level deviations from the paper's protocol (prior, sample counts, steps)."""
+    notes = []
+    notes.append(
+        f"Prior: {config.prior} (paper: {PAPER_PROTOCOL['prior']}); absolute numbers are not expected "
+        "to match."
+    )
+    for task in spec.tasks:
+        n, paper_n = config.n_samples(task), PAPER_PROTOCOL["samples"][task]
+        if n != paper_n:
+            notes.append(f"{task}: {n} samples per row (paper: {paper_n}).")
+    if config.n_steps() != PAPER_PROTOCOL["steps"]:
+        notes.append(f"DDIM steps: {config.n_steps()} (paper: {PAPER_PROTOCOL['steps']}).")
+    if config.device != "cpu":
+        notes.append(f"Cells ran on {config.device}: bit-for-bit determinism is only promised on the CPU.")
+    if config.quick:
+        notes.append("Quick smoke run (--quick): fewer samples and steps than the protocol.")
+    if config.seed != 10:
+        notes.append(
+            f"Base seed {config.seed} (ProgMoGen protocol: 10); per-sample seeds are derived, not drawn."
+        )
+    return notes
+
+
+def build_table(
+    spec: TableSpec,
+    rows: pd.DataFrame,
+    config: BenchConfig,
+    set_metrics_fn: SetMetricsFn | None = None,
+    store: ResultStore | None = None,
+    method_meta: MetaFn | None = None,
+    task_meta: MetaFn | None = None,
+) -> Table:
+    agg = aggregate(rows, spec, config, set_metrics_fn, store)
+    paper = load_paper_table(spec.name).set_index(["task", "method"])
+    footnotes = protocol_footnotes(config, spec)
+    note_ids: dict[str, int] = {}
+
+    def note(text: str) -> int:
+        if text not in note_ids:
+            footnotes.append(text)
+            note_ids[text] = len(footnotes)
+        return note_ids[text]
+
+    task_refs = {
+        task: [
+            note(f"{task}: {dev}") for dev in ((task_meta(task) if task_meta else {}).get("deviations") or [])
+        ]
+        for task in spec.tasks
+    }
+    labels, notes = [], []
+    for rec in agg.itertuples(index=False):
+        meta = method_meta(rec.method) if method_meta else {}
+        labels.append(_label(rec.method, meta))
+        refs = list(task_refs[rec.task])
+        refs += [note(f"{_label(rec.method, meta)}: {d}") for d in (meta.get("deviations") or [])]
+        if rec.n_error:
+            refs.append(
+                note(
+                    f"{rec.task} / {_label(rec.method, meta)}: {rec.n_error} of {rec.n_planned} "
+                    "cells failed and are excluded (see errors.csv)."
+                )
+            )
+        missing = rec.n_planned - rec.n - rec.n_error
+        if missing > 0:
+            refs.append(
+                note(
+                    f"{rec.task} / {_label(rec.method, meta)}: {missing} of {rec.n_planned} cells "
+                    "not computed yet (rerun the bench to resume)."
+                )
+            )
+        notes.append(" ".join(f"[{i}]" for i in sorted(set(refs))))
+    agg.insert(2, "label", labels)
+    agg["notes"] = notes
+    for m in spec.metrics:
+        agg[m + PAPER_SUFFIX] = [
+            float(paper.loc[(t, me), m]) if (t, me) in paper.index else math.nan
+            for t, me in zip(agg["task"], agg["method"])
+        ]
+    if any(m in spec.metrics for m in SET_METRICS) and set_metrics_fn is None:
+        note("FID, Diversity and R-precision were not computed (no set-metric function given).")
+    return Table(spec, agg, footnotes)
+
+
+def build_tables(store: ResultStore, config: BenchConfig, **kwargs) -> dict[str, Table]:
+    rows = select_cells(store.dataframe(), config)
+    return {
+        spec.name: build_table(spec, rows, config, store=store, **kwargs)
+        for spec in table_specs(config.tables)
+    }
+
+
+# ----------------------------------------------------------------------------------------- writers
+def to_markdown(df: pd.DataFrame) -> str:
+    """A GitHub pipe table (no ``tabulate`` dependency)."""
+
+    def esc(v) -> str:
+        return str(v).replace("|", "\\|")
+
+    header = "| " + " | ".join(esc(c) for c in df.columns) + " |"
+    sep = "|" + "|".join("---" for _ in df.columns) + "|"
+    body = ["| " + " | ".join(esc(v) for v in row) + " |" for row in df.itertuples(index=False)]
+    return "\n".join([header, sep, *body])
+
+
+_LATEX_SPECIAL = {
+    "&": r"\&",
+    "%": r"\%",
+    "$": r"\$",
+    "#": r"\#",
+    "_": r"\_",
+    "{": r"\{",
+    "}": r"\}",
+    "~": r"\textasciitilde{}",
+    "^": r"\^{}",
+    "\\": r"\textbackslash{}",
+    "↓": r"$\downarrow$",
+    "↑": r"$\uparrow$",
+    "→": r"$\rightarrow$",
+    "–": "--",
+}
+
+
+def latex_escape(text: str) -> str:
+    return "".join(_LATEX_SPECIAL.get(ch, ch) for ch in str(text))
+
+
+def to_latex(df: pd.DataFrame, caption: str, footnotes: list[str]) -> str:
+    """A booktabs table (no Jinja2 dependency); footnotes as a numbered list under it."""
+    lines = [
+        r"\begin{table}[t]",
+        r"\centering",
+        r"\caption{" + latex_escape(caption) + "}",
+        r"\resizebox{\linewidth}{!}{%",
+        r"\begin{tabular}{" + "l" * 2 + "r" * (len(df.columns) - 2) + "}",
+        r"\toprule",
+        " & ".join(latex_escape(c) for c in df.columns) + r" \\",
+        r"\midrule",
+    ]
+    lines += [" & ".join(latex_escape(v) for v in row) + r" \\" for row in df.itertuples(index=False)]
+    lines += [r"\bottomrule", r"\end{tabular}}"]
+    if footnotes:
+        lines.append(r"\par\footnotesize")
+        lines += [f"[{i}] {latex_escape(t)}\\\\" for i, t in enumerate(footnotes, 1)]
+    lines.append(r"\end{table}")
+    return "\n".join(lines) + "\n"
+
+
+def table_markdown(table: Table) -> str:
+    parts = [f"### {table.spec.title}", "", to_markdown(table.display()), ""]
+    parts += [f"[{i}] {t}  " for i, t in enumerate(table.footnotes, 1)]
+    return "\n".join(parts) + "\n"
+
+
+def write_table(table: Table, out_dir: str | Path) -> dict[str, Path]:
+    out_dir = Path(out_dir)
+    paths = {ext: out_dir / f"{table.spec.name}.{ext}" for ext in ("md", "csv", "tex")}
+    atomic_write_bytes(paths["md"], table_markdown(table).encode())
+    csv = table.data.copy()
+    atomic_write_bytes(paths["csv"], csv.to_csv(index=False, float_format="%.6g").encode())
+    atomic_write_bytes(paths["tex"], to_latex(table.display(), table.spec.title, table.footnotes).encode())
+    return paths
+
+
+# ------------------------------------------------------------------------------------- timing
+def timing_table(rows: pd.DataFrame, store: ResultStore | None = None) -> pd.DataFrame:
+    """Per-motion wall time of every method (the cell's ``generate_s`` if reported, else the whole cell)
+    and the bench's total (sum of cell times, and wall time of all invocations)."""
+    ok = rows[rows["status"] == "ok"] if len(rows) else rows
+    out = []
+    if len(ok):
+        for method, g in ok.groupby("method", sort=False):
+            per = (
+                g["time_generate_s"]
+                if "time_generate_s" in g and g["time_generate_s"].notna().all()
+                else g["time_cell_s"]
+            )
+            out.append(
+                {
+                    "method": method,
+                    "label": METHOD_LABELS.get(method, method),
+                    "motions": len(g),
+                    "per_motion_mean_s": float(per.mean()),
+                    "per_motion_median_s": float(per.median()),
+                    "cell_total_s": float(g["time_cell_s"].sum()),
+                }
+            )
+    df = pd.DataFrame(
+        out,
+        columns=["method", "label", "motions", "per_motion_mean_s", "per_motion_median_s", "cell_total_s"],
+    )
+    if len(df):  # the paper's row order, then any other method by name
+        order = {m: i for i, m in enumerate(METHOD_LABELS)}
+        df = df.sort_values("method").sort_values(
+            "method", key=lambda s: s.map(lambda m: order.get(m, len(order))), kind="stable"
+        )
+        df = df.reset_index(drop=True)
+    total = {
+        "method": "bench-total",
+        "label": "bench total (all cells / wall time of all invocations)",
+        "motions": int(len(rows)),
+        "per_motion_mean_s": math.nan,
+        "per_motion_median_s": math.nan,
+        "cell_total_s": float(rows["time_cell_s"].sum()) if len(rows) else 0.0,
+        "wall_total_s": bench_wall_time(store) if store is not None else math.nan,
+    }
+    return pd.concat([df, pd.DataFrame([total])], ignore_index=True)
+
+
+def write_timing(df: pd.DataFrame, out_dir: str | Path) -> dict[str, Path]:
+    out_dir = Path(out_dir)
+    show = df.copy()
+    for c in ("per_motion_mean_s", "per_motion_median_s", "cell_total_s", "wall_total_s"):
+        if c in show:
+            show[c] = show[c].map(
+                lambda x: "–" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.3f}"
+            )
+    md = "### Timing (seconds; per motion = one cell)\n\n" + to_markdown(show.drop(columns=["method"])) + "\n"
+    paths = {"md": out_dir / "timing.md", "csv": out_dir / "timing.csv"}
+    atomic_write_bytes(paths["md"], md.encode())
+    atomic_write_bytes(paths["csv"], df.to_csv(index=False, float_format="%.6g").encode())
+    return paths
+
+
+def error_table(rows: pd.DataFrame) -> pd.DataFrame:
+    cols = ["task", "method", "sample", "seed", "error"]
+    if not len(rows):
+        return pd.DataFrame(columns=cols)
+    err = rows[rows["status"] != "ok"]
+    return err[cols].reset_index(drop=True)
+
+
+def write_reports(
+    store: ResultStore | str | Path,
+    config: BenchConfig,
+    out_dir: str | Path,
+    set_metrics_fn: SetMetricsFn | None = None,
+    method_meta: MetaFn | None = None,
+    task_meta: MetaFn | None = None,
+    scene_plot=None,
+    plots: bool = True,
+    command: str | None = None,
+    motion_samples: int = 3,
+) -> dict[str, Path]:
+    """Every table (md/csv/tex), timing, errors and (optionally) the plots into ``out_dir``."""
+    store = store if isinstance(store, ResultStore) else ResultStore(store)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rows = select_cells(store.dataframe(), config)
+    tables = {
+        spec.name: build_table(spec, rows, config, set_metrics_fn, store, method_meta, task_meta)
+        for spec in table_specs(config.tables)
+    }
+    written: dict[str, Path] = {}
+    for name, table in tables.items():
+        for ext, p in write_table(table, out_dir).items():
+            written[f"{name}.{ext}"] = p
+    for ext, p in write_timing(timing_table(rows, store), out_dir).items():
+        written[f"timing.{ext}"] = p
+    errs = error_table(rows)
+    atomic_write_bytes(out_dir / "errors.csv", errs.to_csv(index=False).encode())
+    written["errors.csv"] = out_dir / "errors.csv"
+    if plots:
+        from . import plots as _plots
+
+        written.update(
+            _plots.write_plots(tables, rows, store, out_dir, scene_plot=scene_plot, n_samples=motion_samples)
+        )
+    summary = [f"# Benchmark results ({store.root.name})", ""]
+    if command:
+        summary += ["Produced by:", "", "```", command, "```", ""]
+    summary += [table_markdown(t) for t in tables.values()]
+    summary += [
+        (out_dir / "timing.md").read_text(),
+        f"Errors: {len(errs)} cell(s), listed in errors.csv.",
+        "",
+    ]
+    atomic_write_bytes(out_dir / "results.md", "\n".join(summary).encode())
+    written["results.md"] = out_dir / "results.md"
+    return written
+
+
+def tables_equal(a: dict[str, Table], b: dict[str, Table]) -> bool:
+    """Same tables, numbers compared exactly (determinism checks)."""
+    if a.keys() != b.keys():
+        return False
+    for k in a:
+        try:
+            pd.testing.assert_frame_equal(a[k].data, b[k].data, check_exact=True)
+        except AssertionError:
+            return False
+    return True
+
+
+__all__ = [
+    "Table",
+    "aggregate",
+    "build_table",
+    "build_tables",
+    "error_table",
+    "load_paper_table",
+    "protocol_footnotes",
+    "select_cells",
+    "tables_equal",
+    "timing_table",
+    "to_latex",
+    "to_markdown",
+    "write_reports",
+    "write_table",
+]

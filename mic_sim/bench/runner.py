@@ -1,0 +1,164 @@
+"""Run a benchmark grid into a results store, resumably.
+
+``run_bench`` builds the grid of the selected tables, skips every cell already in the store, runs
+the rest on an executor and writes each row the moment it arrives (single writer: the driver), so
+an interrupted run (Ctrl-C, a killed process) loses only cells in flight and a rerun resumes.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import os
+import platform
+import time
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
+from pathlib import Path
+
+from tqdm.auto import tqdm
+
+from .executors import CellFunction, Executor, as_cell_function, cell_function_name, make_executor
+from .grid import BenchConfig, Cell, build_grid
+from .store import ResultStore
+
+
+@dataclass
+class RunSummary:
+    total: int
+    skipped: int
+    computed: int
+    errors: int
+    wall_s: float
+    interrupted: bool
+    store: ResultStore
+    stored: int = -1  # cells of the grid on disk at the end (a Ctrl-C can land between write and count)
+
+    def line(self) -> str:
+        state = "interrupted" if self.interrupted else "done"
+        stored = self.stored if self.stored >= 0 else self.skipped + self.computed
+        text = (
+            f"{state}: {stored}/{self.total} cells stored "
+            f"({self.computed} new, {self.skipped} resumed, {self.errors} new errors) in {self.wall_s:.1f}s "
+            f"-> {self.store.root}"
+        )
+        if self.errors:
+            text += "\nerror cells are kept as done; see reports/errors.csv, rerun with --retry-errors"
+        return text
+
+
+def _now() -> str:
+    return _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
+
+
+def pending_cells(cells: list[Cell], store: ResultStore, retry_errors: bool = False) -> list[Cell]:
+    done = store.done_keys(include_errors=not retry_errors)
+    return [c for c in cells if c.key not in done]
+
+
+def run_bench(
+    config: BenchConfig,
+    cell_fn,
+    store: ResultStore | str | Path,
+    executor: Executor | str = "process",
+    workers: int | None = None,
+    progress: bool = True,
+    retry_errors: bool = False,
+    max_restarts: int = 3,
+    executor_kwargs: dict | None = None,
+) -> RunSummary:
+    """Compute every missing cell of ``config``'s tables; returns a summary (does not raise on Ctrl-C).
+
+    ``cell_fn`` is a ``"module:function"`` string, a :class:`CellFunction` or (serial executor / tests)
+    a picklable callable. ``executor`` is an :class:`Executor` or one of "process", "serial", "ray".
+    """
+    store = store if isinstance(store, ResultStore) else ResultStore(store)
+    fn = as_cell_function(cell_fn)
+    if isinstance(fn, CellFunction):
+        fn.check()
+    cells = build_grid(config)
+    todo = pending_cells(cells, store, retry_errors)
+    own_executor = not isinstance(executor, Executor)
+    ex = make_executor(executor, workers, **(executor_kwargs or {})) if own_executor else executor
+    started = time.perf_counter()
+    store.write_manifest(
+        {
+            "config": config.to_dict(),
+            "cell_function": cell_function_name(fn),
+            "cells": len(cells),
+            "updated": _now(),
+            "python": platform.python_version(),
+        }
+    )
+    store.append_log(
+        {
+            "event": "start",
+            "at": _now(),
+            "pid": os.getpid(),
+            "executor": ex.name,
+            "todo": len(todo),
+            "workers": getattr(ex, "workers", None),
+            "cells": len(cells),
+        }
+    )
+    computed = errors = restarts = 0
+    interrupted = False
+    bar = tqdm(
+        total=len(cells),
+        initial=len(cells) - len(todo),
+        desc="bench",
+        unit="cell",
+        disable=not progress,
+        dynamic_ncols=True,
+        smoothing=0.05,
+    )
+    remaining = {c.key: c for c in todo}
+    try:
+        while remaining:
+            try:
+                for cell, row, arrays in ex.run(fn, list(remaining.values())):
+                    store.write(row, arrays)
+                    remaining.pop(cell.key, None)
+                    computed += 1
+                    if row["status"] != "ok":
+                        errors += 1
+                        bar.set_postfix(errors=errors, refresh=False)
+                    bar.update(1)
+            except BrokenProcessPool:
+                # A worker died (e.g. killed by the OOM killer): finished cells are stored, start a
+                # fresh pool for the rest; a cell that kills every pool is not retried forever.
+                restarts += 1
+                ex.shutdown(cancel=True)
+                if restarts > max_restarts:
+                    raise RuntimeError(
+                        f"worker processes died {restarts} times; {len(remaining)} cells left; rerun to "
+                        "resume (or use --executor serial to see the crash)"
+                    ) from None
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        bar.close()
+        if own_executor or interrupted:
+            ex.shutdown(cancel=interrupted)
+        wall = time.perf_counter() - started
+        store.append_log(
+            {
+                "event": "end",
+                "at": _now(),
+                "pid": os.getpid(),
+                "computed": computed,
+                "errors": errors,
+                "wall_s": wall,
+                "interrupted": interrupted,
+                "remaining": len(remaining),
+            }
+        )
+    summary = RunSummary(len(cells), len(cells) - len(todo), computed, errors, wall, interrupted, store)
+    if interrupted:
+        keys = {c.key for c in cells}
+        summary.stored = len(keys & store.done_keys())
+    return summary
+
+
+def bench_wall_time(store: ResultStore) -> float:
+    """Total wall time of all invocations that wrote into this store (for the timing table)."""
+    return float(sum(e.get("wall_s", 0.0) for e in store.read_log() if e.get("event") == "end"))
