@@ -1,0 +1,119 @@
+"""Speed benchmark of the simulation check, in one run on ``--threads`` (default 2) threads.
+
+Reports (1) the raw batched stepping rate of our humanoid (``mujoco.batch.Batch.rollout``, servos
+holding a standing pose, nothing recorded but time), (2) the check's effective rate on 16 motions x
+196 frames (physics steps / wall time of ``SimulationCheck.__call__``, retargeting, control
+preparation and evaluation included) and (3) their ratio, for each timestep asked for.
+
+    python benchmarks/bench_sim.py [--dt 0.01 0.005] [--repeats 3] [--json OUT]
+
+Motions: the first 16 clips of ``tests/fixtures/real_clips.npz`` cut or padded to 196 frames when
+that file exists, else synthetic squats. Goals: check >= 0.8 x raw, 16 x 196 frames <= 1 s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import mujoco
+import mujoco.batch
+import numpy as np
+
+from mic_sim.sim import SimulationCheck
+from mic_sim.sim.check import Calibration
+from mic_sim.sim.humanoid import HumanoidConfig, build_humanoid
+from mic_sim.sim.retarget import assemble_qpos, retarget
+from mic_sim.sim.synthetic import squat
+
+N, T = 16, 196
+FIXTURE = Path(__file__).resolve().parents[1] / "tests" / "fixtures" / "real_clips.npz"
+
+
+def motions() -> tuple[np.ndarray, str]:
+    if FIXTURE.is_file():
+        z = np.load(FIXTURE)
+        keys = sorted((k for k in z.files if k.startswith("joints_")), key=lambda s: int(s.split("_")[-1]))
+        clips = [z[k] for k in keys]
+        out = []
+        for c in (clips * N)[:N]:
+            reps = int(np.ceil(T / len(c)))
+            out.append(np.concatenate([c] * reps)[:T] if len(c) < T else c[:T])
+        if len(out) == N:
+            desc = f"{FIXTURE.name} ({len(clips)} clips cycled to {N}, each cut/tiled to {T} frames)"
+            return np.stack(out).astype(np.float32), desc
+    return np.stack([squat(T, phase=0.4 * i) for i in range(N)]), "synthetic squats"
+
+
+def raw_rate(dt: float, threads: int, repeats: int) -> float:
+    cfg = HumanoidConfig(timestep=dt)
+    hm = build_humanoid(cfg)
+    m = hm.model
+    r = retarget(squat(2, depth=0.0), hm.joint_range)
+    nstep = (T - 1) * int(round(1 / (20 * dt)))
+    ctrl = np.zeros(m.nu)
+    ctrl[hm.joint_ctrl.ravel()] = r.angles[0].ravel()
+    control = np.concatenate([ctrl, r.root_pos[0], r.root_quat[0]])
+    spec = int(mujoco.mjtState.mjSTATE_CTRL) | int(mujoco.mjtState.mjSTATE_MOCAP_POS) | int(
+        mujoco.mjtState.mjSTATE_MOCAP_QUAT)
+    batch = mujoco.batch.Batch(m, N, nthread=threads)
+    q0 = assemble_qpos(r, hm.hinge_qpos, m.nq)[0]
+    best = np.inf
+    for _ in range(repeats):
+        batch.reset()
+        batch.bind("qpos")[:] = q0
+        t0 = time.perf_counter()
+        batch.rollout(nstep, np.broadcast_to(control, (N, nstep, control.size)), control_spec=spec,
+                      record=(mujoco.mjtState.mjSTATE_TIME,))
+        best = min(best, time.perf_counter() - t0)
+    return N * nstep / best
+
+
+def check_rate(x: np.ndarray, dt: float, threads: int, repeats: int) -> tuple[float, float, list[str]]:
+    cal = Calibration.load()
+    chk = SimulationCheck(calibration=cal, config=replace(HumanoidConfig(), timestep=dt), nthread=threads)
+    reasons = [r.reason for r in chk(x[:2])]  # compile the model outside the timing
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        res = chk(x)
+        best = min(best, time.perf_counter() - t0)
+    reasons = [r.reason for r in res]
+    nstep = (T - 1) * chk.substeps
+    return N * nstep / best, best, reasons
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--dt", type=float, nargs="+", default=[0.01, 0.005])
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--json", type=Path, default=None)
+    args = ap.parse_args(argv)
+    x, source = motions()
+    load = os.getloadavg() if hasattr(os, "getloadavg") else None
+    print(f"mujoco {mujoco.__version__}, {platform.processor() or platform.machine()}, "
+          f"{os.cpu_count()} CPUs visible, threads={args.threads}, load avg {load}")
+    print(f"motions: {source}; {N} x {T} frames at 20 fps")
+    rows = []
+    for dt in args.dt:
+        raw = raw_rate(dt, args.threads, args.repeats)
+        eff, wall, reasons = check_rate(x, dt, args.threads, args.repeats)
+        row = {"dt": dt, "raw_steps_per_s": raw, "check_steps_per_s": eff, "ratio": eff / raw,
+               "check_wall_s": wall, "reasons": reasons}
+        rows.append(row)
+        print(f"dt={dt:.3f}: raw batched {raw:9.0f} steps/s | check {eff:9.0f} steps/s "
+              f"({wall:.3f} s for {N}x{T}) | ratio {eff / raw:.2f} | goals: ratio>=0.8 "
+              f"{'met' if eff / raw >= 0.8 else 'NOT met'}, <=1 s {'met' if wall <= 1.0 else 'NOT met'}")
+    if args.json:
+        args.json.write_text(json.dumps({"source": source, "load": load, "rows": rows}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,568 @@
+"""SimulationCheck: is a batch of motions physically plausible for our humanoid?
+
+Per motion: retarget the joints to humanoid qpos (:mod:`mic_sim.sim.retarget`), track the reference
+with joint ``pid`` servos plus a bounded 6-DoF root residual servo (the "hand of god", its setpoint a
+mocap refsite that carries the reference root pose), all as per-step controls (CTRL | EQ_ACTIVE |
+MOCAP_POS | MOCAP_QUAT) of one ``mujoco.batch.Batch.rollout`` per scene structure: no Python per
+physics step. Motions of different lengths are padded (last frame held) and masked.
+
+Verdict terms (each a statistic divided by its calibrated threshold; pass = every ratio < 1):
+- physics: "fell" (max over frames of the mean body error to the reference), "residual-exceeded"
+  (95th percentile over frames of |F_res| / m g or |T_res|, the fraction of steps the bound is
+  saturated, or the mean fraction of joint servos at their torque limit);
+- geometric (PhysDiff-style, on the retargeted reference's box soles and joints): "penetration" (mean
+  depth of the lowest point below the floor), "floating" (mean height of the lowest point above it),
+  "skating" (lower-quartile speed of the slowest foot in floor contact, on 3-frame smoothed
+  positions); "residual-exceeded" also covers the balance term (the reference's zero-moment point
+  outside the feet's support area, as the torque m g d it would take);
+- discrete: "invalid-input", "diverged", "collision:<geom>", "left-area", "not-delivered".
+The reason is the first failure in this order: invalid, diverged, collision, left-area, then the most
+violated kinematic term (penetration, floating, skating) if its ratio is >= 1 and at least half the
+largest physics ratio, else the most violated term overall, then not-delivered.
+``score`` = the largest ratio (continuous; >= 1 on failure, inf for invalid / diverged).
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+from dataclasses import asdict, dataclass, field
+from importlib import resources
+from pathlib import Path
+
+import mujoco
+import mujoco.batch
+import numpy as np
+
+from mic_sim.motion import skeleton as sk
+from mic_sim.sim.frames import to_motion
+from mic_sim.sim.humanoid import (
+    BODY_JOINTS,
+    LEAF_JOINTS,
+    MASS_FRACTION,
+    TOTAL_MASS,
+    HumanoidConfig,
+    HumanoidModel,
+    build_spec,
+    compile_model,
+    foot_box,
+    sole_corners,
+)
+from mic_sim.sim.retarget import Retargeted, assemble_qpos, retarget_many
+from mic_sim.sim.scenes import Area, CarriedObject, Scene, pieces_of
+
+CALIBRATION_FILE = "calibration.json"
+CONTINUOUS_TERMS = ("fell", "residual-exceeded", "penetration", "floating", "skating")
+VEL_LIMITS = (25.0, 8.0, 15.0)  # joint rad/s, root m/s, root rad/s
+REASON_ORDER = ("penetration", "floating", "skating", "fell", "residual-exceeded")
+GEOMETRIC_TERMS, PHYSICS_TERMS = REASON_ORDER[:3], REASON_ORDER[3:]
+# Compiled models by (config, scene pieces): tasks build one SimulationCheck per sample.
+_MODEL_CACHE: dict = {}
+
+
+@dataclass
+class Calibration:
+    """Thresholds of the verdict terms (see the module docstring) and the controller settings."""
+
+    # Defaults = the shipped calibration (assets/calibration.json, 300 train clips, 2026-12-13),
+    # rounded; they apply only when that file is missing.
+    fell_error: float = 0.205  # m, max per-frame mean body error
+    residual_force: float = 1.68  # p95 |F_res| / (m g)
+    residual_torque: float = 560.0  # p95 |T_res|, Nm
+    residual_saturation: float = 0.02  # fraction of steps with a residual axis at its bound
+    penetration: float = 0.03  # m, mean depth below the floor
+    floating: float = 0.048  # m, mean height of the lowest point above the floor
+    skating: float = 0.585  # m/s, lower quartile of the slowest low foot's speed
+    collision_depth: float = 0.002  # m, soft-contact penetration into a scene geom that counts as a collision
+    contact_height: float = 0.03  # m, a sole this close to the floor is "in contact" (skating)
+    joint_saturation: float = 0.0107  # mean fraction of joint servos at their torque limit
+    balance_torque: float = 96.9  # Nm, median m g x (ZMP distance outside the support area)
+    residual_force_bound: float = 3.0  # m g per axis (the servo's forcerange)
+    residual_torque_bound: float = 1000.0  # Nm per axis
+    source: str = "built-in defaults (= shipped calibration, rounded)"
+
+    @classmethod
+    def load(cls, path: str | Path | None = None) -> Calibration:
+        """From ``path``, else the package's ``assets/calibration.json``, else the defaults."""
+        if path is None:
+            ref = resources.files("mic_sim.sim") / "assets" / CALIBRATION_FILE
+            if not ref.is_file():
+                return cls()
+            text = ref.read_text()
+        else:
+            text = Path(path).read_text()
+        data = json.loads(text)
+        data = data.get("thresholds", data)
+        known = {k: v for k, v in data.items() if k in cls.__dataclass_fields__}
+        return cls(**known)
+
+    def save(self, path: str | Path, extra: dict | None = None) -> None:
+        out = {"thresholds": asdict(self)}
+        out.update(extra or {})
+        Path(path).write_text(json.dumps(out, indent=2))
+
+
+@dataclass
+class SimResult:
+    """The verdict on one motion. ``tracked_joints`` (T,22,3) are the simulated body's joints in
+    motion coordinates (y up); None for invalid input. ``diagnostics`` holds per-frame arrays and the
+    scalar statistics behind the verdict (``stats``)."""
+
+    passed: bool
+    reason: str
+    score: float
+    diagnostics: dict = field(default_factory=dict)
+    tracked_joints: np.ndarray | None = None
+
+
+def _invalid(msg: str) -> SimResult:
+    return SimResult(False, "invalid-input", float("inf"), {"error": msg}, None)
+
+
+def _quat_to_mat(q: np.ndarray) -> np.ndarray:
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+    ], -2)
+
+
+def _angular_velocity(R: np.ndarray, fps: float) -> np.ndarray:
+    """World angular velocity ``(T,3)`` of rotations ``R (T,3,3)`` by central differences."""
+    from scipy.spatial.transform import Rotation
+
+    T = len(R)
+    nxt, prv = np.minimum(np.arange(T) + 1, T - 1), np.maximum(np.arange(T) - 1, 0)
+    span = (nxt - prv).clip(min=1) / fps
+    d = Rotation.from_matrix(R[nxt] @ np.swapaxes(R[prv], -1, -2)).as_rotvec()
+    return d / span[:, None]
+
+
+# Segment centres (midpoints of joint pairs) and mass fractions for the reference's centre of mass.
+_SEGMENTS = (
+    ((0, 0), "pelvis"), ((3, 6), "spine1"), ((6, 9), "spine2"), ((9, 9), "chest"), ((13, 16), "collar"),
+    ((14, 17), "collar"), ((12, 15), "neck"), ((15, 15), "head"), ((16, 18), "upper_arm"),
+    ((17, 19), "upper_arm"), ((18, 20), "forearm"), ((19, 21), "forearm"), ((20, 20), "hand"),
+    ((21, 21), "hand"), ((1, 4), "thigh"), ((2, 5), "thigh"), ((4, 7), "shank"), ((5, 8), "shank"),
+    ((7, 10), "foot"), ((8, 11), "foot"),
+)
+_COM_A = np.array([a for (a, _), _ in _SEGMENTS])
+_COM_B = np.array([b for (_, b), _ in _SEGMENTS])
+_COM_W = np.array([MASS_FRACTION[n] for _, n in _SEGMENTS])
+_COM_W = _COM_W / _COM_W.sum()
+
+
+def geometric_terms(ret: Retargeted, cal: Calibration, fps: float = sk.FPS) -> dict:
+    """PhysDiff-style penetration / floating / skating of a retargeted reference (MuJoCo coords).
+
+    Heights use the box soles of the feet and the other joints less 5 cm (limb radius)."""
+    P, R = ret.positions, ret.rotations
+    soles = sole_corners(ret.offsets, ret.sole_depth)
+    feet = np.einsum("tkij,kcj->tkci", R[:, [7, 8]], soles) + P[:, [7, 8], None]  # (T,2,4,3)
+    sole_z = feet[..., 2].min(axis=2)  # (T, 2)
+    others = [j for j in range(sk.NUM_JOINTS) if j not in (7, 8, 10, 11)]
+    # Heights of every point are smoothed over 5 frames before the minimum is taken: the minimum of
+    # many noisy points is biased low, which would read a jittery motion as a penetrating one.
+    pts = np.concatenate([feet[..., 2].reshape(len(P), -1), P[:, others, 2] - 0.05], axis=1)
+    kw = min(5, len(P))
+    ppad = np.pad(pts, ((kw // 2, kw - 1 - kw // 2), (0, 0)), mode="edge")
+    pts = np.apply_along_axis(lambda v: np.convolve(v, np.ones(kw) / kw, mode="valid"), 0, ppad)
+    low = pts.min(axis=1)
+    depth = np.clip(-low, 0.0, None)
+    height = np.clip(low, 0.0, None)
+    # Skating: speed of each foot's centre (ankle-toe midpoint) while its sole is near the floor,
+    # on 3-frame moving averages so that jitter reads less as sliding.
+    centre = 0.5 * (P[:, [7, 8], :2] + P[:, [10, 11], :2])  # (T, 2, 2)
+    T = len(P)
+    w = min(3, T)
+    kernel = np.ones(w) / w
+    pad = np.pad(centre, ((w // 2, w - 1 - w // 2), (0, 0), (0, 0)), mode="edge")
+    smooth = np.apply_along_axis(lambda v: np.convolve(v, kernel, mode="valid"), 0, pad)
+    vel = np.gradient(smooth, 1.0 / fps, axis=0) if T > 1 else np.zeros_like(smooth)
+    speed = np.linalg.norm(vel, axis=-1)  # (T, 2)
+    # Per frame, the slowest of the feet near the floor: in natural motion one foot is planted
+    # whenever any is low (swing feet skim the floor fast), so only sliding keeps this high. The
+    # lower quartile over frames ignores the short stances of running blurred by the smoothing.
+    contact = sole_z < cal.contact_height
+    any_low = contact.any(axis=1)
+    slowest = np.where(contact, speed, np.inf).min(axis=1)[any_low]
+    skate = float(np.percentile(slowest, 25)) if slowest.size >= 5 else 0.0
+    # Balance (a kinematic stand-in for the inverse-dynamics root residual): the zero-moment point of
+    # the reference's centre of mass must lie in the support area of the feet on the floor; outside,
+    # only an external torque m g d could hold the body (a lean, an impossible stance).
+    com = np.einsum("j,tjd->td", _COM_W, 0.5 * (P[:, _COM_A] + P[:, _COM_B]))
+    ks = min(5, T)
+    cpad = np.pad(com, ((ks // 2, ks - 1 - ks // 2), (0, 0)), mode="edge")
+    com_s = np.apply_along_axis(lambda v: np.convolve(v, np.ones(ks) / ks, mode="valid"), 0, cpad)
+    if T > 2:
+        acc = np.gradient(np.gradient(com_s, 1.0 / fps, axis=0), 1.0 / fps, axis=0)
+    else:
+        acc = np.zeros_like(com_s)
+    zmp = com_s[:, :2] - com_s[:, 2:3] / 9.81 * acc[:, :2]
+    corners = feet[..., :2]  # (T, 2, 4, 2)
+    on = (feet[..., 2] < cal.contact_height)  # (T, 2, 4)
+    balance = np.zeros(T)
+    lo = np.where(on[..., None], corners, np.inf).min(axis=(1, 2)) - 0.02
+    hi = np.where(on[..., None], corners, -np.inf).max(axis=(1, 2)) + 0.02
+    has = on.any(axis=(1, 2))
+    outside = np.linalg.norm(np.maximum(lo - zmp, 0.0) + np.maximum(zmp - hi, 0.0), axis=-1)
+    balance[has] = outside[has]
+    bal = float(np.median(balance[has])) * TOTAL_MASS * 9.81 if has.sum() >= 5 else 0.0
+    return {
+        "penetration": float(depth.mean()), "floating": float(height.mean()), "skating": skate,
+        "balance_torque": bal,
+        "per_frame": {"lowest_point": low, "foot_speed": speed, "foot_contact": contact},
+    }
+
+
+class SimulationCheck:
+    """Physics check of motions ``(N,T,22,3)`` (motion coords) for a scene.
+
+    ``scene``: None (floor), a piece / :class:`Scene` for every motion, or a list with one entry per
+    motion. ``calibration``: a :class:`Calibration`, a path, or None for the shipped one.
+    """
+
+    def __init__(self, scene=None, calibration=None, config: HumanoidConfig | None = None,
+                 nthread: int = 2, fps: float = sk.FPS, feedforward: bool = False):
+        self.scene = scene
+        self.feedforward = feedforward
+        if isinstance(calibration, Calibration):
+            self.calibration = calibration
+        else:
+            self.calibration = Calibration.load(calibration)
+        cal = self.calibration
+        base = config or HumanoidConfig()
+        self.config = HumanoidConfig(**{**asdict(base), "residual_force_bound": cal.residual_force_bound,
+                                        "residual_torque_bound": cal.residual_torque_bound})
+        self.nthread = nthread
+        self.fps = float(fps)
+        sub = 1.0 / (self.fps * self.config.timestep)
+        if abs(sub - round(sub)) > 1e-6:
+            raise ValueError("timestep must divide the frame period")
+        self.substeps = int(round(sub))
+
+    def check(self, joints, lengths=None) -> list[SimResult]:
+        """Same as calling the check."""
+        return self(joints, lengths)
+
+    # -- models -------------------------------------------------------------------------------
+    def _model_for(self, scene) -> HumanoidModel:
+        key = (self.config, tuple(pieces_of(scene)))
+        if key not in _MODEL_CACHE:
+            spec = build_spec(self.config)
+            geoms: list[str] = []
+            obj = None
+            for piece in key[1]:
+                geoms += list(piece.add_to_spec(spec))
+                if isinstance(piece, CarriedObject):
+                    obj = f"pos_{piece.name}"
+            if len(_MODEL_CACHE) > 64:  # scenes vary per sample; keep the cache bounded
+                _MODEL_CACHE.clear()
+            _MODEL_CACHE[key] = compile_model(spec, self.config, tuple(geoms), obj)
+        return _MODEL_CACHE[key]
+
+    # -- public -------------------------------------------------------------------------------
+    def __call__(self, joints, lengths=None) -> list[SimResult]:
+        try:
+            arr = np.asarray(joints, dtype=np.float64)
+        except (TypeError, ValueError) as err:
+            return [_invalid(f"not numeric: {err}")]
+        if arr.ndim == 3:
+            arr = arr[None]
+        if arr.ndim != 4:
+            return [_invalid(f"expected (N,T,22,3) or (T,22,3), got shape {arr.shape}")]
+        N, T = arr.shape[:2]
+        if arr.shape[2:] != (sk.NUM_JOINTS, 3):
+            return [_invalid(f"expected 22 joints x 3, got shape {arr.shape}") for _ in range(N)]
+        if lengths is None:
+            lens = np.full(N, T, dtype=np.int64)
+        else:
+            lens = np.asarray(lengths).astype(np.int64).reshape(-1)
+            if lens.shape != (N,):
+                return [_invalid(f"lengths shape {lens.shape} != ({N},)") for _ in range(N)]
+        scenes = self.scene if isinstance(self.scene, list) else [self.scene] * N
+        if len(scenes) != N:
+            raise ValueError(f"{len(scenes)} scenes for {N} motions")
+
+        results: list[SimResult | None] = [None] * N
+        items = []
+        for i in range(N):
+            L = int(lens[i])
+            if L < 2 or L > T:
+                results[i] = _invalid(f"length {L} not in [2, {T}]")
+                continue
+            x = arr[i, :L]
+            if not np.all(np.isfinite(x)):
+                results[i] = _invalid("NaN or Inf in joints")
+                continue
+            if np.abs(x).max() > 1e3:
+                results[i] = _invalid("joint coordinates beyond 1 km")
+                continue
+            scene = scenes[i]
+            if scene is not None:
+                scene = (scene if isinstance(scene, Scene) else Scene(pieces_of(scene))).resolve(x)
+            items.append((i, x, scene))
+        groups: dict = {}
+        for i, x, scene in items:
+            groups.setdefault(tuple(pieces_of(scene)), []).append((i, x))
+        for key, members in groups.items():
+            hm = self._model_for(Scene(key) if key else None)
+            for i, res in self._run_group(hm, key, members):
+                results[i] = res
+        return results  # type: ignore[return-value]
+
+    # -- the batched rollout ----------------------------------------------------------------------
+    def _run_group(self, hm: HumanoidModel, pieces: tuple, members: list):
+        m = hm.model
+        cal, fps, k = self.calibration, self.fps, self.substeps
+        n = len(members)
+        rets = retarget_many([x for _, x in members], hm.joint_range)
+        Ls = [len(x) for _, x in members]
+        Tm = max(Ls)
+        nstep = (Tm - 1) * k
+        nh = hm.hinge_qpos.size
+
+        # Reference arrays, padded by holding the last frame (zero velocity beyond it).
+        ang = np.zeros((n, Tm, nh))
+        angv = np.zeros((n, Tm, nh))
+        rpos = np.zeros((n, Tm, 3))
+        rquat = np.zeros((n, Tm, 4))
+        rvel = np.zeros((n, Tm, 3))
+        romg = np.zeros((n, Tm, 3))
+        for b, (r, L) in enumerate(zip(rets, Ls)):
+            a = r.angles.reshape(L, nh)
+            ang[b, :L], ang[b, L:] = a, a[-1]
+            angv[b, :L] = np.gradient(a, 1.0 / fps, axis=0)
+            rpos[b, :L], rpos[b, L:] = r.root_pos, r.root_pos[-1]
+            rquat[b, :L], rquat[b, L:] = r.root_quat, r.root_quat[-1]
+            rvel[b, :L] = np.gradient(r.root_pos, 1.0 / fps, axis=0)
+            romg[b, :L] = _angular_velocity(r.rotations[:, 0], fps)
+
+        # Velocity setpoints are bounded: finite differences of a jittery reference would otherwise
+        # kick light segments hard enough to blow the simulation up (a human never exceeds these).
+        np.clip(angv, -VEL_LIMITS[0], VEL_LIMITS[0], out=angv)
+        np.clip(rvel, -VEL_LIMITS[1], VEL_LIMITS[1], out=rvel)
+        np.clip(romg, -VEL_LIMITS[2], VEL_LIMITS[2], out=romg)
+
+        # Per-step setpoints: linear interpolation at the END of each step (t = (s+1) dt).
+        u = (np.arange(nstep) + 1) / k
+        i0 = np.minimum(np.floor(u).astype(np.int64), Tm - 2)
+        w = (u - i0)[None, :, None]
+
+        def lerp(X):
+            return X[:, i0] * (1 - w) + X[:, i0 + 1] * w
+
+        q_ang, q_angv = lerp(ang), lerp(angv)
+        m_pos, m_quat = lerp(rpos), lerp(rquat)
+        m_quat /= np.linalg.norm(m_quat, axis=-1, keepdims=True)
+        Rref = _quat_to_mat(m_quat)  # (n, nstep, 3, 3)
+        v_loc = np.einsum("nsji,nsj->nsi", Rref, lerp(rvel))
+        w_loc = np.einsum("nsji,nsj->nsi", Rref, lerp(romg))
+
+        ctrl = np.zeros((n, nstep, m.nu))
+        jc = hm.joint_ctrl.ravel()
+        ctrl[..., jc] = q_ang
+        ctrl[..., jc + 1] = q_angv
+        if self.feedforward:
+            ctrl[..., jc + 2] = lerp(self._feedforward(hm, rets, Ls, Tm, ang, angv, rpos, rquat, rvel, romg))
+        rc = hm.residual_ctrl
+        ctrl[..., rc[:3] + 1] = v_loc
+        ctrl[..., rc[3:] + 1] = w_loc
+
+        spec_bits = [mujoco.mjtState.mjSTATE_CTRL]
+        parts = [ctrl]
+        obj = next((p for p in pieces if isinstance(p, CarriedObject)), None)
+        if m.neq:
+            eq = np.zeros((n, nstep, m.neq))
+            if obj is not None:
+                hand0 = np.asarray(obj.p0)
+                for b, r in enumerate(rets):
+                    hand = to_motion(r.positions[:, sk.LEFT_WRIST])
+                    near = np.nonzero(np.linalg.norm(hand - hand0, axis=-1) <= obj.reach)[0]
+                    if near.size:
+                        eq[b, max(int(near[0]) * k - 1, 0):, 0] = 1.0
+            spec_bits.append(mujoco.mjtState.mjSTATE_EQ_ACTIVE)
+            parts.append(eq)
+        spec_bits += [mujoco.mjtState.mjSTATE_MOCAP_POS, mujoco.mjtState.mjSTATE_MOCAP_QUAT]
+        parts += [m_pos, m_quat]
+        control = np.concatenate(parts, axis=-1)
+        control_spec = 0
+        for bit in spec_bits:
+            control_spec |= int(bit)
+
+        batch = mujoco.batch.Batch(m, n, nthread=self.nthread)
+        batch.reset()
+        qpos0 = np.stack([assemble_qpos(r, hm.hinge_qpos, m.nq)[0] for r in rets])
+        # Start no deeper than the floor: an initial penetration would explode the soft contacts.
+        for b, r in enumerate(rets):
+            low = geometric_terms(r.head(1), cal, fps)["per_frame"]["lowest_point"][0]
+            qpos0[b, 2] += max(0.0, -low)
+        qvel0 = np.zeros((n, m.nv))
+        qvel0[:, 0:3] = rvel[:, 0]
+        R0 = np.stack([r.rotations[0, 0] for r in rets])
+        qvel0[:, 3:6] = np.einsum("nji,nj->ni", R0, romg[:, 0])  # free joint: body-frame angular velocity
+        qvel0[:, 6:] = 0.0
+        qvel0[:, hm.hinge_dof.ravel()] = angv[:, 0]
+        batch.bind("qpos")[:] = qpos0
+        batch.bind("qvel")[:] = qvel0
+        batch.bind("mocap_pos")[:, 0] = rpos[:, 0]
+        batch.bind("mocap_quat")[:, 0] = rquat[:, 0]
+        body_pos = batch.expand("body_pos")
+        site_pos = batch.expand("site_pos")
+        names = sk.JOINT_NAMES
+        for j in BODY_JOINTS[1:]:
+            bid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, names[j])
+            body_pos[:, bid] = np.stack([r.offsets[j] for r in rets])
+        for j in LEAF_JOINTS:
+            sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"s_{names[j]}")
+            site_pos[:, sid] = np.stack([r.offsets[j] for r in rets])
+        # The foot boxes follow each motion's foot pitch (bounding volumes too, for the broadphase).
+        geom_pos, geom_size = batch.expand("geom_pos"), batch.expand("geom_size")
+        rbound, aabb = batch.expand("geom_rbound"), batch.expand("geom_aabb")
+        for k, (side, toe) in enumerate((("l", 10), ("r", 11))):
+            gid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"g_foot_{side}")
+            for b, r in enumerate(rets):
+                geom_pos[b, gid], geom_size[b, gid] = foot_box(r.offsets[toe], r.sole_depth[k])
+                rbound[b, gid] = np.linalg.norm(geom_size[b, gid])
+                aabb[b, gid] = np.concatenate([np.zeros(3), geom_size[b, gid]])
+
+        out = {
+            "sensordata": np.full((n, nstep, m.nsensordata), np.nan),
+            mujoco.mjtState.mjSTATE_TIME: np.full((n, nstep, 1), np.nan),
+            "actuator_force": np.full((n, nstep, m.nactuator), np.nan),
+        }
+        failed = set()
+        try:
+            batch.rollout(nstep, control, control_spec=control_spec,
+                          record=("sensordata", mujoco.mjtState.mjSTATE_TIME, "actuator_force"), out=out)
+        except mujoco.batch.SimulationError as err:
+            failed = {int(i) for i in err.ids}
+        sd, tm = out["sensordata"], out[mujoco.mjtState.mjSTATE_TIME][..., 0]
+        # Joint servos at their torque limit (jitter drives them there; natural motion rarely does).
+        limit = m.actuator_forcerange[hm.joint_actuators, 1]
+        jsat = (np.abs(out["actuator_force"][..., hm.joint_actuators]) >= 0.98 * limit).mean(axis=-1)
+
+        area_pieces = [p for p in pieces if isinstance(p, Area)]
+        for b, ((i, _), r, L) in enumerate(zip(members, rets, Ls)):
+            yield i, self._evaluate(hm, r, L, sd[b], tm[b], jsat[b], b in failed, area_pieces, obj)
+
+    def _feedforward(self, hm, rets, Ls, Tm, ang, angv, rpos, rquat, rvel, romg) -> np.ndarray:
+        """Joint torques ``(n, Tm, 48)`` of floating-body inverse dynamics of each reference.
+
+        ``mj_inverse`` with contacts off: exact for a swinging limb (whose dynamics do not involve
+        the floor), while a stance leg's ground support is left to the PD + integral servo."""
+        m = hm.model
+        fps = self.fps
+        mi = copy.copy(m)
+        mi.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+        d = mujoco.MjData(mi)
+        names = sk.JOINT_NAMES
+        bids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, names[j]) for j in BODY_JOINTS[1:]]
+        out = np.zeros((len(rets), Tm, hm.hinge_qpos.size))
+        dof = hm.hinge_dof.ravel()
+        for b, (r, L) in enumerate(zip(rets, Ls)):
+            for bid, j in zip(bids, BODY_JOINTS[1:]):
+                mi.body_pos[bid] = r.offsets[j]
+            qpos = assemble_qpos(r, hm.hinge_qpos, m.nq)
+            qvel = np.zeros((L, m.nv))
+            qvel[:, 0:3] = rvel[b, :L]
+            qvel[:, 3:6] = np.einsum("tji,tj->ti", r.rotations[:, 0], romg[b, :L])
+            qvel[:, dof] = angv[b, :L]
+            qacc = np.gradient(qvel, 1.0 / fps, axis=0)
+            for t in range(L):
+                d.qpos[:], d.qvel[:], d.qacc[:] = qpos[t], qvel[t], qacc[t]
+                mujoco.mj_inverse(mi, d)
+                out[b, t] = d.qfrc_inverse[dof]
+            out[b, L:] = 0.0
+        return out
+
+    def _evaluate(self, hm, r, L, sd, tm, jsat, failed, areas, obj) -> SimResult:
+        cal, k, dt = self.calibration, self.substeps, self.config.timestep
+        ns = (L - 1) * k
+        idx = np.arange(1, L) * k - 1  # the record after the step that ends at frame f
+        sdv = sd[:ns]
+        diag: dict = {}
+        diverged = failed or not np.all(np.isfinite(sdv)) or not np.isfinite(tm[ns - 1]) \
+            or abs(tm[ns - 1] - ns * dt) > 0.5 * dt
+        sim = np.concatenate([r.positions[:1], sd[idx, hm.sensor_joints].reshape(L - 1, 22, 3)])
+        tracked = to_motion(sim).astype(np.float32)
+        if diverged:
+            diag["stats"] = {}
+            return SimResult(False, "diverged", float("inf"), diag, tracked)
+        err = np.linalg.norm(sim - r.positions, axis=-1).mean(axis=1)
+        res = sdv[:, hm.sensor_residual].reshape(L - 1, k, 6)
+        f_step = np.linalg.norm(res[..., :3], axis=-1) / hm.weight
+        t_step = np.linalg.norm(res[..., 3:], axis=-1)
+        f_frame = np.concatenate([[0.0], f_step.mean(axis=1)])
+        t_frame = np.concatenate([[0.0], t_step.mean(axis=1)])
+        bounds = np.array([cal.residual_force_bound * hm.weight] * 3 + [cal.residual_torque_bound] * 3)
+        saturated = (np.abs(res) >= 0.98 * bounds).any(axis=-1)
+        floor = sdv[:, hm.sensor_floor]
+        contacts = np.concatenate([[0.0], floor[idx, 0]])
+        geo = geometric_terms(r, cal, self.fps)
+        stats = {
+            "max_body_error": float(err.max()),
+            "mean_body_error": float(err.mean()),
+            "residual_force_p95": float(np.percentile(f_frame[1:], 95)),
+            "residual_torque_p95": float(np.percentile(t_frame[1:], 95)),
+            "residual_saturation": float(saturated.mean()),
+            "joint_saturation": float(np.nan_to_num(jsat[:ns]).mean()),
+            "penetration": geo["penetration"],
+            "floating": geo["floating"],
+            "skating": geo["skating"],
+            "balance_torque": geo["balance_torque"],
+            "max_range_violation": float(r.range_violation.max()),
+        }
+        ratios = {
+            "fell": stats["max_body_error"] / cal.fell_error,
+            "residual-exceeded": max(stats["residual_force_p95"] / cal.residual_force,
+                                     stats["residual_torque_p95"] / cal.residual_torque,
+                                     stats["balance_torque"] / cal.balance_torque,
+                                     stats["joint_saturation"] / cal.joint_saturation,
+                                     stats["residual_saturation"] / cal.residual_saturation),
+            "penetration": stats["penetration"] / cal.penetration,
+            "floating": stats["floating"] / cal.floating,
+            "skating": stats["skating"] / cal.skating,
+        }
+        diag.update({
+            "tracking_error": err.astype(np.float32),
+            "residual_force": f_frame.astype(np.float32),
+            "residual_torque": t_frame.astype(np.float32),
+            "contacts": contacts.astype(np.float32),
+            "lowest_point": geo["per_frame"]["lowest_point"].astype(np.float32),
+            "stats": stats,
+            "ratios": ratios,
+        })
+        score = max(ratios.values())
+        reason = "ok"
+        # Discrete failures first: they say what a task's scene did to the motion.
+        for g, sl in hm.scene_sensors.items():
+            found, dist = sdv[:, sl][:, 0], sdv[:, sl][:, 1]
+            depth = np.where(found > 0, -dist, 0.0)
+            diag[f"penetration:{g}"] = np.concatenate([[0.0], depth[idx]]).astype(np.float32)
+            if depth.max() > cal.collision_depth and reason == "ok":
+                reason = f"collision:{g}"
+                stats[f"collision_depth:{g}"] = float(depth.max())
+        if reason == "ok" and areas:
+            pts = tracked[:, [0, 7, 8, 10, 11]]
+            if any(a.outside(pts).any() for a in areas):
+                reason = "left-area"
+        if reason == "ok" and score >= 1.0:
+            # A failing kinematic term names the failure unless a physics term is far more violated
+            # (it says what is wrong; physics says that something is): e.g. a dragged body both skates
+            # and needs residual force, a jittery one needs saturated servos and dips into the floor.
+            geo = max(GEOMETRIC_TERMS, key=lambda t: ratios[t])
+            phys = max(PHYSICS_TERMS, key=lambda t: ratios[t])
+            reason = geo if ratios[geo] >= 1.0 and ratios[geo] >= 0.5 * ratios[phys] else \
+                max(REASON_ORDER, key=lambda t: ratios[t])
+        if obj is not None and hm.object_sensor is not None:
+            opos = to_motion(sd[idx, hm.object_sensor])
+            diag["object_pos"] = np.concatenate([[np.asarray(obj.p0)], opos]).astype(np.float32)
+            miss = float(np.linalg.norm(opos[-1] - np.asarray(obj.p1)))
+            stats["delivery_error"] = miss
+            if reason == "ok" and miss > obj.tolerance:
+                reason = "not-delivered"
+        if reason != "ok":
+            score = max(score, 1.0)
+        return SimResult(reason == "ok", reason, float(score), diag, tracked)

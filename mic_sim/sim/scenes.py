@@ -1,0 +1,239 @@
+"""Scene pieces a task adds to the humanoid's world, as plain frozen dataclasses.
+
+Every position and plane here is in MOTION coordinates (y up, metres); ``add_to_spec`` converts once
+through :mod:`mic_sim.sim.frames`. A scene is one piece, a :class:`Scene` of several pieces, or None
+(floor only). Scene geoms use contype 1 / conaffinity 2, so they touch the humanoid but not each
+other; each collidable geom gets a contact sensor (found, min penetration distance) and a collision
+deeper than ``SimulationCheck``'s ``collision_depth`` fails the motion with ``collision:<name>``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import mujoco
+import numpy as np
+
+from mic_sim.sim.frames import to_mujoco
+from mic_sim.sim.humanoid import add_contact_sensor, default_offsets
+
+
+def _static_geom(spec: mujoco.MjSpec, name: str, kind, *, pos=None, size=None, fromto=None, quat=None,
+                 collide: bool = True, rgba=(0.6, 0.6, 0.7, 1.0)):
+    g = spec.worldbody.add_geom()
+    g.name = name
+    g.type = kind
+    if fromto is not None:
+        g.fromto = np.asarray(fromto, dtype=float)
+    if pos is not None:
+        g.pos = np.asarray(pos, dtype=float)
+    if quat is not None:
+        g.quat = np.asarray(quat, dtype=float)
+    if size is not None:
+        s = np.zeros(3)
+        s[: len(size)] = size
+        g.size = s
+    g.contype, g.conaffinity = (1, 2) if collide else (0, 0)
+    g.rgba = np.asarray(rgba, dtype=float)
+    return g
+
+
+@dataclass(frozen=True)
+class Barrier:
+    """A horizontal bar the body must pass under.
+
+    Centre at (x, height, z); the bar runs through the centre along the floor-plane direction at
+    ``yaw`` radians from +x towards +z (default: along x, so a walk along z passes under it).
+    """
+
+    x: float = 0.0
+    z: float = 1.0
+    height: float = 1.3
+    length: float = 3.0
+    radius: float = 0.03
+    yaw: float = 0.0
+    name: str = "barrier"
+
+    def add_to_spec(self, spec: mujoco.MjSpec, motion: np.ndarray | None = None) -> tuple[str, ...]:
+        c = np.array([self.x, self.height, self.z])
+        u = np.array([np.cos(self.yaw), 0.0, np.sin(self.yaw)]) * self.length / 2
+        a, b = to_mujoco(c - u), to_mujoco(c + u)
+        _static_geom(spec, self.name, mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=np.concatenate([a, b]),
+                     size=[self.radius], rgba=(0.9, 0.3, 0.2, 1.0))
+        add_contact_sensor(spec, self.name, f"contact_{self.name}")
+        return (self.name,)
+
+    def resolve(self, joints: np.ndarray) -> Barrier:
+        return self
+
+
+@dataclass(frozen=True)
+class Area:
+    """The allowed area |x - cx| < hx, |z - cz| < hz; the pelvis or a foot outside it = "left-area".
+
+    Its boundary walls are drawn (no collision): leaving is judged on the simulated body.
+    """
+
+    hx: float = 2.0
+    hz: float = 2.0
+    cx: float = 0.0
+    cz: float = 0.0
+    name: str = "area"
+
+    def add_to_spec(self, spec: mujoco.MjSpec, motion: np.ndarray | None = None) -> tuple[str, ...]:
+        h, t = 0.3, 0.01
+        for k, (px, pz, sx, sz) in enumerate((
+            (self.cx + self.hx, self.cz, t, self.hz), (self.cx - self.hx, self.cz, t, self.hz),
+            (self.cx, self.cz + self.hz, self.hx, t), (self.cx, self.cz - self.hz, self.hx, t),
+        )):
+            _static_geom(spec, f"{self.name}_edge{k}", mujoco.mjtGeom.mjGEOM_BOX,
+                         pos=to_mujoco(np.array([px, h / 2, pz])), size=to_mujoco(np.array([sx, h / 2, sz])),
+                         collide=False, rgba=(0.2, 0.7, 0.2, 0.3))
+        return ()
+
+    def outside(self, points: np.ndarray) -> np.ndarray:
+        """Boolean ``(...)``: points ``(..., 3)`` (motion coords) outside the area."""
+        return (np.abs(points[..., 0] - self.cx) >= self.hx) | (np.abs(points[..., 2] - self.cz) >= self.hz)
+
+    def resolve(self, joints: np.ndarray) -> Area:
+        return self
+
+
+@dataclass(frozen=True)
+class Wall:
+    """A vertical plane ``A x + B y + C z + D = 0`` (motion coords) the body may not pass through.
+
+    ``side`` = +1 or -1: the allowed half-space is where ``side * (A x + B y + C z + D) > 0``; None
+    (default) takes the side of the motion's first-frame pelvis. The other half-space is solid (a
+    MuJoCo plane collides as a half-space), so a body that goes through it is caught however fast.
+    """
+
+    plane: tuple[float, float, float, float] = (0.0, 0.0, 1.0, -1.0)
+    side: int | None = None
+    name: str = "wall"
+
+    def resolve(self, joints: np.ndarray) -> Wall:
+        if self.side is not None:
+            return self
+        A, B, C, D = self.plane
+        s = A * joints[0, 0, 0] + B * joints[0, 0, 1] + C * joints[0, 0, 2] + D
+        return replace(self, side=1 if s >= 0 else -1)
+
+    def add_to_spec(self, spec: mujoco.MjSpec, motion: np.ndarray | None = None) -> tuple[str, ...]:
+        A, B, C, D = (float(v) for v in self.plane)
+        n = np.array([A, B, C])
+        norm = np.linalg.norm(n)
+        if norm < 1e-9:
+            raise ValueError(f"Wall plane {self.plane} has no normal")
+        side = 1 if self.side is None else int(np.sign(self.side) or 1)
+        point = -D * n / norm**2  # the plane's point closest to the origin
+        normal = to_mujoco(side * n / norm)  # the plane geom's +z points into the allowed side
+        z = np.array([0.0, 0.0, 1.0])
+        axis = np.cross(z, normal)
+        s, c = np.linalg.norm(axis), float(np.dot(z, normal))
+        if s < 1e-9:
+            quat = np.array([1.0, 0.0, 0.0, 0.0]) if c > 0 else np.array([0.0, 1.0, 0.0, 0.0])
+        else:
+            ang = np.arctan2(s, c)
+            quat = np.concatenate([[np.cos(ang / 2)], np.sin(ang / 2) * axis / s])
+        _static_geom(spec, self.name, mujoco.mjtGeom.mjGEOM_PLANE, pos=to_mujoco(point), quat=quat,
+                     size=[5.0, 5.0, 0.05], rgba=(0.5, 0.5, 0.9, 0.5))
+        add_contact_sensor(spec, self.name, f"contact_{self.name}")
+        return (self.name,)
+
+
+@dataclass(frozen=True)
+class CarriedObject:
+    """A 1 kg box on a support at ``p0``, to be carried by the left hand and delivered within
+    ``tolerance`` of ``p1`` (motion coords, object centre).
+
+    A weld between the left forearm and the object switches on (an EQ_ACTIVE control) at the first
+    frame at which the reference left hand is within ``reach`` of the object (frame 0 included), and
+    stays on. Not delivered = reason "not-delivered".
+    """
+
+    p0: tuple[float, float, float] = (0.3, 0.9, 0.5)
+    p1: tuple[float, float, float] = (0.3, 0.9, 2.0)
+    mass: float = 1.0
+    half_size: float = 0.05
+    reach: float = 0.15
+    tolerance: float = 0.10
+    name: str = "object"
+
+    def resolve(self, joints: np.ndarray) -> CarriedObject:
+        return self
+
+    def add_to_spec(self, spec: mujoco.MjSpec, motion: np.ndarray | None = None) -> tuple[str, ...]:
+        p0 = to_mujoco(np.asarray(self.p0, dtype=float))
+        body = spec.worldbody.add_body()
+        body.name = self.name
+        body.pos = p0
+        body.add_freejoint().name = f"{self.name}_free"
+        g = body.add_geom()
+        g.name = f"g_{self.name}"
+        g.type = mujoco.mjtGeom.mjGEOM_BOX
+        g.size = np.full(3, self.half_size)
+        g.mass = self.mass
+        g.contype, g.conaffinity = 3, 3  # rests on the support and floor, touches the humanoid
+        g.rgba = np.array([0.9, 0.8, 0.1, 1.0])
+        site = body.add_site()
+        site.name = f"s_{self.name}"
+        names = ()
+        top = p0[2] - self.half_size
+        if top > 0.01:
+            # A static body of its own, so that the carrying arm may touch it (excluded below).
+            sup = spec.worldbody.add_body()
+            sup.name = f"{self.name}_support_body"
+            g = sup.add_geom()
+            g.name = f"{self.name}_support"
+            g.type = mujoco.mjtGeom.mjGEOM_BOX
+            g.pos = np.array([p0[0], p0[1], top / 2])
+            g.size = np.array([0.08, 0.08, top / 2])
+            g.contype, g.conaffinity = 1, 2
+            g.rgba = np.array([0.5, 0.4, 0.3, 1.0])
+            add_contact_sensor(spec, f"{self.name}_support", f"contact_{self.name}_support")
+            names = (f"{self.name}_support",)
+        for hand_body in ("left_elbow", "left_shoulder"):
+            for other in (self.name,) + ((f"{self.name}_support_body",) if names else ()):
+                ex = spec.add_exclude()
+                ex.bodyname1, ex.bodyname2 = hand_body, other
+        eq = spec.add_equality()
+        eq.name = f"weld_{self.name}"
+        eq.type = mujoco.mjtEq.mjEQ_WELD
+        eq.objtype = mujoco.mjtObj.mjOBJ_BODY
+        eq.name1, eq.name2 = "left_elbow", self.name
+        eq.active = False
+        # relpose: the object's centre at the hand (wrist + 6 cm along the forearm), aligned with the
+        # forearm; a weak rotational part (torquescale) so the weld mostly carries the object's weight.
+        off = default_offsets()
+        hand = off[20] * (1.0 + 0.06 / np.linalg.norm(off[20]))
+        data = np.zeros(len(eq.data))
+        data[3:6], data[6:10], data[10] = hand, (1.0, 0.0, 0.0, 0.0), 0.1
+        eq.data = data
+        s = spec.add_sensor()
+        s.name = f"pos_{self.name}"
+        s.type = mujoco.mjtSensor.mjSENS_FRAMEPOS
+        s.objtype = mujoco.mjtObj.mjOBJ_SITE
+        s.objname = f"s_{self.name}"
+        return names
+
+
+@dataclass(frozen=True)
+class Scene:
+    """Several pieces in one world."""
+
+    pieces: tuple = field(default_factory=tuple)
+
+    def resolve(self, joints: np.ndarray) -> Scene:
+        return Scene(tuple(p.resolve(joints) for p in self.pieces))
+
+
+def pieces_of(scene) -> tuple:
+    """The pieces of a scene given as None, one piece, or a :class:`Scene`."""
+    if scene is None:
+        return ()
+    if isinstance(scene, Scene):
+        return tuple(scene.pieces)
+    if isinstance(scene, (Barrier, Area, Wall, CarriedObject)):
+        return (scene,)
+    raise TypeError(f"not a scene: {scene!r}")
