@@ -173,3 +173,19 @@ def test_criteria_with_eta0_act_through_the_mean(prior):
     d = ctrl.diagnostics()
     assert len(d["steps"]) == CFG.steps - 1 and not torch.allclose(x, ref)
     assert all(r.sigma == 0 and r.sigma_c > 0 for r in ctrl.records if r.active)
+
+
+def test_simulation_schedule_queries_only_scheduled_steps_and_holds_the_weight(prior):
+    c = _Counting(True, uses_simulation=True)
+    cfg = CFG.replace(steps=6, simulation_stride=2)
+    _, d = mic_sample(prior, PROMPTS, LENGTHS, SEEDS, [c], cfg)
+    steps = d["steps"]  # indices of the active steps
+    queried = [i for i in steps if i % 2 == 0]
+    assert 0 < len(queried) < len(steps)
+    assert c.calls == 2 * len(queried)  # regulator's x0 check + one batched candidate call per step
+    w = d["weights"]  # (active steps, N, K): W before each step's update
+    for k, i in enumerate(steps[:-1]):
+        if i % 2 == 1:  # skipped: the weight after it equals the weight before it
+            np.testing.assert_allclose(w[k + 1], w[k])
+    with pytest.raises(ValueError):
+        MICConfig(simulation_stride=0)

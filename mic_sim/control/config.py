@@ -65,6 +65,11 @@ class MICConfig:
     Schedule and sampler
       window: control is applied on steps whose normalised timestep t / (T_train - 1) lies in
         [window[0], window[1]] (default: every step, as the paper describes).
+      simulation_window, simulation_stride: criteria tagged ``uses_simulation`` (a physics check costs
+        ~1 s per 16 candidates on 2 CPU cores) are only queried on steps inside ``simulation_window``
+        (normalised t, as ``window``) and on every ``simulation_stride``-th step; on the other steps
+        they contribute no control and the regulator holds their weight. Defaults (every step) are the
+        paper's; the benchmark's CPU protocol narrows them and says so in its footnotes.
       eta: DDIM eta when any criterion is present (noise must exist to be controlled);
         eta_objective_only: eta for runs with objectives only (DDIM deterministic, as ProgMoGen).
       steps, guidance: DDIM steps and CFG scale handed to the prior by ``mic_sample`` (50 for the CPU
@@ -104,6 +109,8 @@ class MICConfig:
     lam: float = 1.0
     # schedule
     window: tuple[float, float] = (0.0, 1.0)
+    simulation_window: tuple[float, float] = (0.0, 1.0)
+    simulation_stride: int = 1
     eta: float = 1.0
     eta_objective_only: float = 0.0
     steps: int | str = 50
@@ -137,6 +144,11 @@ class MICConfig:
             raise ValueError("need gamma >= 0, 0 <= ema_rate < 1, satisfied_tol >= 0")
         if self.lam < 0:
             raise ValueError(f"lam must be >= 0, got {self.lam}")
+        if self.simulation_stride < 1:
+            raise ValueError(f"simulation_stride must be >= 1, got {self.simulation_stride}")
+        slo, shi = self.simulation_window
+        if not 0.0 <= slo <= shi <= 1.0:
+            raise ValueError(f"simulation_window must satisfy 0 <= lo <= hi <= 1, got {self.simulation_window}")
         lo, hi = self.window
         if not 0 <= lo <= hi <= 1:
             raise ValueError(f"window must satisfy 0 <= lo <= hi <= 1, got {self.window}")
@@ -164,4 +176,6 @@ class MICConfig:
         d = dict(d)
         if "window" in d:
             d["window"] = tuple(d["window"])
+        if "simulation_window" in d:
+            d["simulation_window"] = tuple(d["simulation_window"])
         return cls(**d)

@@ -137,6 +137,7 @@ class MICController:
             if _is_objective(c) and not callable(getattr(c, "loss", None)):
                 raise TypeError(f"objective {c.name!r} has no loss()")
         self.config = config or MICConfig()
+        self._simulate_now = True  # MICConfig.simulation_window / _stride decide per step
         self.to_joints = to_joints
         self.generator = generator
         self.obj_idx = [k for k, c in enumerate(self.constraints) if _is_objective(c)]
@@ -205,11 +206,23 @@ class MICController:
         with self.timer("decode"), torch.no_grad():
             return self.to_joints(x).detach().cpu().numpy()
 
+    def _skipped(self, c) -> bool:
+        """A simulation criterion outside its query schedule on this step (MICConfig.simulation_*)."""
+        return getattr(c, "uses_simulation", False) and not self._simulate_now
+
+    def _simulation_step(self, state: StepState, num_train: int = 1000) -> bool:
+        lo, hi = self.config.simulation_window
+        tn = state.t / max(num_train - 1, 1)
+        return lo <= tn <= hi and state.i % self.config.simulation_stride == 0
+
     def _violations(self, idx: list[int], joints: np.ndarray, lengths: np.ndarray | None) -> np.ndarray:
-        """(N, len(idx)) violations of the constraints ``idx`` on joints (N, ...)."""
+        """(N, len(idx)) violations of the constraints ``idx`` on joints (N, ...); NaN = not queried."""
         out = np.zeros((joints.shape[0], len(idx)))
         for j, k in enumerate(idx):
             c = self.constraints[k]
+            if self._skipped(c):
+                out[:, j] = np.nan
+                continue
             with self.timer("simulation" if getattr(c, "uses_simulation", False) else "constraints"):
                 out[:, j] = _evaluate(c, joints, lengths)
         return out
@@ -227,6 +240,8 @@ class MICController:
         lens_rep = None if lengths is None else np.repeat(lengths, m)
         for j, k in enumerate(self.crit_idx):
             c = self.constraints[k]
+            if self._skipped(c):  # equal cost for every candidate: uniform weights, no control
+                continue
             with self.timer("simulation" if getattr(c, "uses_simulation", False) else "constraints"):
                 rep = getattr(c, "repeat_interleave", None)
                 if callable(rep):
@@ -254,6 +269,7 @@ class MICController:
             self.records.append(rec)
             return None
         rec.active = True
+        self._simulate_now = self._simulation_step(state)
         lengths = None if state.lengths is None else state.lengths.detach().cpu().numpy()
         b = state.batch
 
@@ -261,7 +277,10 @@ class MICController:
         joints0 = self._decode(state.x0_hat)
         viol = self._violations(list(range(len(self.constraints))), joints0, lengths)
         weights = self.regulator.weights.copy()
-        rec.normalised = self.regulator.update(viol)
+        held = np.isnan(viol).all(0)  # simulation criteria not queried on this step: hold W and scale
+        scale = self.regulator.scale.copy()
+        rec.normalised = self.regulator.update(np.nan_to_num(viol, nan=0.0))
+        self.regulator.weights[:, held], self.regulator.scale[:, held] = weights[:, held], scale[:, held]
         rec.weights, rec.violations = weights, viol
 
         # 2. objectives (Eq. 10)
