@@ -148,7 +148,7 @@ class MICConfig:
             raise ValueError(f"simulation_stride must be >= 1, got {self.simulation_stride}")
         slo, shi = self.simulation_window
         if not 0.0 <= slo <= shi <= 1.0:
-            raise ValueError(f"simulation_window must satisfy 0 <= lo <= hi <= 1, got {self.simulation_window}")
+            raise ValueError(f"simulation_window must satisfy 0 <= lo <= hi <= 1, got {(slo, shi)}")
         lo, hi = self.window
         if not 0 <= lo <= hi <= 1:
             raise ValueError(f"window must satisfy 0 <= lo <= hi <= 1, got {self.window}")
