@@ -1,0 +1,204 @@
+"""``mic-sim prior train`` / ``mic-sim prior speed`` / ``mic-sim generate``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("prior", help="train / benchmark the text-to-motion diffusion prior")
+    sub = p.add_subparsers(dest="prior_command", metavar="SUBCOMMAND")
+    t = sub.add_parser("train", help="train the prior on a dataset folder (resumable)")
+    t.add_argument("--data", required=True, help="dataset folder from `mic-sim data prepare`")
+    t.add_argument("--out", required=True, help="checkpoint folder (last.pt, prior.pt, loss.csv, loss.png)")
+    t.add_argument("--steps", type=int, default=None, help="total optimisation steps (default 4000)")
+    t.add_argument("--batch", type=int, default=32)
+    t.add_argument("--lr", type=float, default=None)
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
+    t.add_argument("--latent-dim", type=int, default=None)
+    t.add_argument("--layers", type=int, default=None)
+    t.add_argument("--heads", type=int, default=None)
+    t.add_argument("--ff-size", type=int, default=None)
+    t.add_argument("--dropout", type=float, default=None)
+    t.add_argument(
+        "--no-mask-frames", action="store_true", help="train without the padding mask (as MDM 2022)"
+    )
+    t.add_argument(
+        "--parameterization",
+        choices=["x0", "skip"],
+        default="skip",
+        help="x0: head output is x0 (MDM); skip: x0 = sqrt(ab) x_t + sqrt(1-ab) head (default)",
+    )
+    t.add_argument(
+        "--temporal-conv", type=int, default=0, help="kernel of the residual temporal convs (0: off)"
+    )
+    t.add_argument(
+        "--loss-weighting",
+        choices=["x0", "v"],
+        default="v",
+        help="x0: MDM's plain x0 MSE; v: x0 MSE / (1 - alpha_bar_t) (default, for --parameterization skip)",
+    )
+    t.add_argument("--init-from", default=None, help="warm start from another run's last.pt (weights only)")
+    t.add_argument("--warmup", type=int, default=None, help="LR warm-up steps (default 200)")
+    t.add_argument("--text-encoder", default="minilm", help="'minilm' or 'hash-<dim>'")
+    t.add_argument("--ckpt-every", type=int, default=None, help="steps between checkpoints (default 200)")
+    t.add_argument("--max-steps", type=int, default=None, help="stop this invocation after N more steps")
+    t.add_argument(
+        "--time-budget-min", type=float, default=None, help="stop (and checkpoint) after M minutes"
+    )
+    t.add_argument("--threads", type=int, default=2, help="torch.set_num_threads")
+    t.add_argument("--bf16", action="store_true", help="bf16 autocast (CPU)")
+    t.add_argument("--no-progress", action="store_true")
+    t.set_defaults(func=_train)
+
+    s = sub.add_parser("speed", help="measure training steps/s for model widths")
+    s.add_argument("--batch", type=int, default=32)
+    s.add_argument("--frames", type=int, nargs="+", default=[196, 100])
+    s.add_argument("--widths", type=int, nargs="+", default=[128, 256])
+    s.add_argument("--layers", type=int, default=4)
+    s.add_argument("--steps", type=int, default=3)
+    s.add_argument("--threads", type=int, default=2)
+    s.add_argument("--bf16", action="store_true")
+    s.set_defaults(func=_speed)
+    p.set_defaults(func=lambda a: p.print_help() or 2)
+
+    g = subparsers.add_parser("generate", help="sample motions from the prior for a text prompt")
+    g.add_argument("--prompt", required=True, action="append", help="text prompt (repeat for several)")
+    g.add_argument("--n", type=int, default=4, help="samples per prompt")
+    g.add_argument("--out", required=True, help="output folder")
+    g.add_argument("--length", type=int, default=120, help="feature rows = frames at 20 fps (<= 196)")
+    g.add_argument("--steps", type=int, default=50, help="DDIM steps")
+    g.add_argument("--eta", type=float, default=0.0)
+    g.add_argument("--guidance", type=float, default=2.5)
+    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--prior", default=None, help="checkpoint (default: $MIC_SIM_PRIOR or the shipped one)")
+    g.add_argument("--threads", type=int, default=2)
+    g.add_argument("--no-plot", action="store_true")
+    g.set_defaults(func=_generate)
+
+
+def _train(args: argparse.Namespace) -> int:
+    import torch
+
+    from mic_sim.motion.stats import FeatureStats
+
+    from .denoiser import DenoiserConfig
+    from .train import TrainConfig, TrainData, Trainer, make_text_encoder, write_json
+
+    torch.set_num_threads(args.threads)
+    out = Path(args.out)
+    data_dir = Path(args.data)
+    if (out / "last.pt").exists() and not args.resume:
+        print(f"error: {out / 'last.pt'} exists; pass --resume to continue or choose another --out")
+        return 2
+    if args.resume and not (out / "last.pt").exists():
+        print(f"error: --resume but {out / 'last.pt'} does not exist")
+        return 2
+    if args.resume:
+        saved = torch.load(out / "last.pt", map_location="cpu", weights_only=True)["train_config"]
+        cfg = TrainConfig.from_dict(saved)
+        if args.steps is not None:
+            cfg.steps = args.steps
+    else:
+        mdict = DenoiserConfig().to_dict()
+        for key, val in [
+            ("latent_dim", args.latent_dim),
+            ("layers", args.layers),
+            ("heads", args.heads),
+            ("ff_size", args.ff_size),
+            ("dropout", args.dropout),
+        ]:
+            if val is not None:
+                mdict[key] = val
+        if args.no_mask_frames:
+            mdict["mask_frames"] = False
+        mdict["parameterization"] = args.parameterization
+        mdict["temporal_conv"] = args.temporal_conv
+        cfg = TrainConfig(
+            batch=args.batch, seed=args.seed, text_encoder=args.text_encoder, bf16=args.bf16, model=mdict
+        )
+        if args.steps is not None:
+            cfg.steps = args.steps
+        if args.lr is not None:
+            cfg.lr = args.lr
+        if args.ckpt_every is not None:
+            cfg.ckpt_every = args.ckpt_every
+        cfg.loss_weighting = args.loss_weighting
+        if args.warmup is not None:
+            cfg.warmup = args.warmup
+    enc = make_text_encoder(cfg.text_encoder, cache_path=out / "text_cache.pt")
+    cfg.model["text_dim"] = enc.dim
+    stats = FeatureStats.load(data_dir / "stats.npz")
+    train = TrainData.from_dir(data_dir, "train", enc, cfg.min_len, cfg.max_len)
+    val = (
+        TrainData.from_dir(data_dir, "val", enc, cfg.min_len, cfg.max_len)
+        if (data_dir / "val.npz").exists()
+        else None
+    )
+    manifest = {}
+    if (data_dir / "manifest.json").exists():
+        m = json.loads((data_dir / "manifest.json").read_text())
+        manifest = {"splits": m.get("splits"), "sources": sorted(m.get("sources", {}))}
+    info = {
+        "data_dir": str(data_dir.resolve()),
+        "dataset": manifest,
+        "train_clips": len(train),
+        "train_clips_dropped_short": train.dropped,
+        "unique_train_captions": len(train.captions),
+        "text_encoder": enc.name,
+        "threads": args.threads,
+    }
+    trainer = Trainer(cfg, train, out, val, stats=stats, text_encoder=enc, info=info)
+    if args.init_from and not args.resume:
+        trainer.init_from(args.init_from)
+    if args.resume:
+        trainer.load()
+        print(f"resumed at step {trainer.step}/{cfg.steps}")
+    write_json(out / "train_config.json", {"train_config": cfg.__dict__, "info": info})
+    nparam = sum(p.numel() for p in trainer.model.parameters())
+    print(f"{len(train)} train clips, {len(train.captions)} captions, model {nparam / 1e6:.2f} M params")
+    trainer.run(
+        max_steps=args.max_steps,
+        progress=not args.no_progress,
+        time_budget_s=None if args.time_budget_min is None else 60 * args.time_budget_min,
+    )
+    print(f"stopped at step {trainer.step}/{cfg.steps}; prior: {out / 'prior.pt'}")
+    return 0
+
+
+def _speed(args: argparse.Namespace) -> int:
+    from .train import measure_speed
+
+    for row in measure_speed(
+        args.widths,
+        args.frames,
+        layers=args.layers,
+        batch=args.batch,
+        steps=args.steps,
+        threads=args.threads,
+        bf16=args.bf16,
+    ):
+        print(json.dumps(row))
+    return 0
+
+
+def _generate(args: argparse.Namespace) -> int:
+    from .generate import generate
+
+    generate(
+        args.prompt,
+        args.n,
+        args.out,
+        length=args.length,
+        steps=args.steps,
+        eta=args.eta,
+        guidance=args.guidance,
+        seed=args.seed,
+        prior_path=args.prior,
+        threads=args.threads,
+        plot=not args.no_plot,
+    )
+    return 0

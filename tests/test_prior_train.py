@@ -1,0 +1,226 @@
+"""Training: stateless batches, exact resume, CLI train -> generate on a tiny synthetic dataset folder."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from mic_sim.prior.denoiser import DenoiserConfig
+from mic_sim.prior.text import HashTextEncoder
+from mic_sim.prior.train import TrainConfig, TrainData, Trainer
+
+TINY = DenoiserConfig(latent_dim=16, layers=1, heads=2, ff_size=32, text_dim=8).to_dict()
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    """Bit-exact resume needs a fixed thread count; restore the session's afterwards."""
+    old = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(old)
+
+
+class _Stats:
+    mean = np.zeros(263, np.float32)
+    std = np.ones(263, np.float32)
+
+
+def tiny_data(n=12, seed=0, min_len=8, max_len=24):
+    rng = np.random.default_rng(seed)
+    feats = [rng.normal(size=(int(rng.integers(5, 30)), 263)).astype(np.float32) for _ in range(n)]
+    caps = [[f"a person does thing {k % 3}", f"someone moves {k}"] for k in range(n)]
+    return TrainData(feats, caps, _Stats(), HashTextEncoder(8), min_len=min_len, max_len=max_len)
+
+
+def test_batches_are_stateless_valid_and_bucketed():
+    d = tiny_data()
+    assert len(d) + d.dropped == 12 and all(len(c) >= 8 for c in d.clips)
+    x0, lengths, emb = d.batch(0, 5, 4, bucket=3)
+    x0b, lengths_b, emb_b = d.batch(0, 5, 4, bucket=3)
+    torch.testing.assert_close(x0, x0b, rtol=0, atol=0)
+    assert x0.shape[1] == lengths.max() and emb.shape == (4, 8)
+    assert ((lengths >= 8) & (lengths <= 24)).all()
+    for r in range(4):
+        assert (x0[r, lengths[r] :] == 0).all() and (x0[r, : lengths[r]].abs().sum(-1) > 0).all()
+    # every crop is a contiguous window of some clip
+    for r in range(4):
+        win = x0[r, : lengths[r]].numpy()
+        assert any(
+            np.allclose(c[s : s + len(win)], win) for c in d.clips for s in range(len(c) - len(win) + 1)
+        )
+    # the bucket batches of one chunk are sorted groups: their length ranges do not interleave
+    spans = sorted((int(b[1].min()), int(b[1].max())) for b in (d.batch(0, k, 4, bucket=3) for k in range(3)))
+    assert all(spans[i][1] <= spans[i + 1][0] for i in range(2))
+
+
+def _state(tr):
+    return {k: v.clone() for k, v in tr.model.state_dict().items()}, {
+        k: v.clone() for k, v in tr.ema.state_dict().items()
+    }
+
+
+def test_resume_is_bit_identical(tmp_path):
+    cfg = TrainConfig(
+        steps=6,
+        batch=4,
+        ckpt_every=3,
+        bucket=2,
+        warmup=2,
+        model=dict(TINY),
+        val_batches=1,
+        text_encoder="hash-8",
+    )
+    d, v = tiny_data(), tiny_data(seed=1)
+    full = Trainer(cfg, d, tmp_path / "full", v)
+    full.run(progress=False)
+    part = Trainer(cfg, d, tmp_path / "part", v)
+    part.run(max_steps=3, progress=False)
+    assert (tmp_path / "part" / "last.pt").exists() and part.step == 3
+    resumed = Trainer(cfg, d, tmp_path / "part", v)
+    resumed.load()
+    assert resumed.step == 3
+    resumed.run(progress=False)
+    (m1, e1), (m2, e2) = _state(full), _state(resumed)
+    for k in m1:
+        torch.testing.assert_close(m1[k], m2[k], rtol=0, atol=0)
+        torch.testing.assert_close(e1[k], e2[k], rtol=0, atol=0)
+    assert [r["loss"] for r in full.rows] == [r["loss"] for r in resumed.rows]
+    # a different seed trains differently
+    other = Trainer(TrainConfig(**{**cfg.__dict__, "seed": 1}), d, tmp_path / "other", v)
+    other.run(progress=False)
+    assert not torch.equal(other.model.state_dict()["embed_text.weight"], m1["embed_text.weight"])
+    for name in ["loss.csv", "loss.png", "prior.pt"]:
+        assert (tmp_path / "full" / name).exists()
+
+
+def test_loss_decreases_on_a_tiny_problem(tmp_path):
+    """Overfit 2 clips: the masked x0 loss must fall well below its initial value."""
+    rng = np.random.default_rng(0)
+    base = np.sin(np.linspace(0, 6, 16))[:, None] * rng.normal(size=(1, 263))
+    feats = [base.astype(np.float32), (-base).astype(np.float32)]
+    d = TrainData(feats, [["up"], ["down"]], _Stats(), HashTextEncoder(8), min_len=16, max_len=16)
+    cfg = TrainConfig(
+        steps=80,
+        text_encoder="hash-8",
+        batch=8,
+        ckpt_every=1000,
+        bucket=1,
+        warmup=10,
+        lr=5e-3,
+        model=dict(TINY),
+        full_clip_prob=1.0,
+    )
+    tr = Trainer(cfg, d, tmp_path / "t", None)
+    tr.run(progress=False)
+    first, last = np.mean([r["loss"] for r in tr.rows[:10]]), np.mean([r["loss"] for r in tr.rows[-20:]])
+    assert last < 0.5 * first, (first, last)
+
+
+def _write_dataset(root, rng):
+    from mic_sim.motion.features import encode
+    from mic_sim.motion.stats import FeatureStats
+    from mic_sim.motion.synthetic import synthetic_motion
+
+    root.mkdir()
+    lines, allf = [], []
+    for split, n in [("train", 6), ("val", 2), ("test", 2)]:
+        joints, feats, ids = [], [], []
+        for k in range(n):
+            j = synthetic_motion(int(rng.integers(45, 60)), rng).astype(np.float32)
+            joints.append(j)
+            feats.append(encode(j).astype(np.float32))
+            ids.append(f"{split}{k}")
+            lines.append(
+                {
+                    "id": ids[-1],
+                    "split": split,
+                    "source": "synthetic",
+                    "take": ids[-1],
+                    "mirrored": False,
+                    "length": len(feats[-1]),
+                    "captions": [f"a person walks {k}", "someone walks"],
+                }
+            )
+        allf += feats if split == "train" else []
+        np.savez(
+            root / f"{split}.npz",
+            joints=np.concatenate(joints),
+            features=np.concatenate(feats),
+            offsets=np.cumsum([0] + [len(j) for j in joints]),
+            feat_offsets=np.cumsum([0] + [len(f) for f in feats]),
+            ids=np.array(ids),
+            mirrored=np.zeros(n, bool),
+            sources=np.array(["synthetic"] * n),
+            takes=np.array(ids),
+        )
+    (root / "captions.jsonl").write_text("\n".join(json.dumps(x) for x in lines) + "\n")
+    FeatureStats.from_features(allf).save(root / "stats.npz")
+
+
+def test_cli_train_resume_and_generate(tmp_path):
+    pytest.importorskip("mic_sim.data.dataset")
+    from mic_sim.cli import main
+
+    _write_dataset(tmp_path / "data", np.random.default_rng(0))
+    base = [
+        "prior",
+        "train",
+        "--data",
+        str(tmp_path / "data"),
+        "--out",
+        str(tmp_path / "ck"),
+        "--batch",
+        "4",
+        "--latent-dim",
+        "16",
+        "--layers",
+        "1",
+        "--heads",
+        "2",
+        "--ff-size",
+        "32",
+        "--text-encoder",
+        "hash-8",
+        "--ckpt-every",
+        "2",
+        "--threads",
+        "1",
+        "--no-progress",
+    ]
+    assert main(base + ["--steps", "4"]) == 0
+    assert main(base + ["--steps", "4"]) == 2  # refuses to overwrite without --resume
+    assert main(base + ["--steps", "6", "--resume"]) == 0
+    ck = torch.load(tmp_path / "ck" / "last.pt", weights_only=True)
+    assert ck["step"] == 6
+    out = tmp_path / "gen"
+    assert (
+        main(
+            [
+                "generate",
+                "--prompt",
+                "a person walks",
+                "--n",
+                "2",
+                "--out",
+                str(out),
+                "--length",
+                "30",
+                "--steps",
+                "5",
+                "--prior",
+                str(tmp_path / "ck" / "prior.pt"),
+                "--threads",
+                "1",
+            ]
+        )
+        == 0
+    )
+    joints = np.load(out / "joints.npy")
+    res = np.load(out / "results.npy", allow_pickle=True).item()
+    assert joints.shape == (2, 30, 22, 3) and np.isfinite(joints).all()
+    assert np.load(out / "features.npy").shape == (2, 30, 263)
+    assert res["motion"].shape == (2, 22, 3, 30) and res["num_samples"] == 1 and res["num_repetitions"] == 2
+    assert res["text"] == ["a person walks"] * 2 and list(res["lengths"]) == [30, 30]
+    assert (out / "sample00_rep01.png").exists()
