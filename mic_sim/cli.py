@@ -32,7 +32,38 @@ def build_parser() -> argparse.ArgumentParser:
                 continue
             raise
         module.register(subparsers)
+    _add_task_generation(subparsers)
     return parser
+
+
+def _add_task_generation(subparsers) -> None:
+    """``mic-sim generate --task T --method M``: the prior's generate command, extended here (the
+    composition layer) because prior/ may not know tasks or methods."""
+    gen = subparsers.choices.get("generate")
+    if gen is None:
+        return
+    for action in gen._actions:  # --prompt is not needed with --task
+        if action.dest == "prompt":
+            action.required = False
+    gen.add_argument("--task", default=None, help="a benchmark task (hsi1, hsi2, hsi3, geo1, hoi1)")
+    gen.add_argument("--method", default="mic", help="a comparison row with --task (see `mic-sim methods`)")
+    gen.add_argument("--no-sim", action="store_true", help="with --task: skip the simulation check")
+    plain = gen.get_default("func")
+
+    def dispatch(args):
+        if args.task is None:
+            if not args.prompt:
+                gen.error("one of --prompt or --task is required")
+            return plain(args)
+        from .bench.generate import generate_for_task, print_summary
+
+        summary = generate_for_task(args.task, args.method, args.n, args.out, seed=args.seed,
+                                    prior_path=args.prior, simulate=not args.no_sim,
+                                    plot=not args.no_plot)
+        print_summary(summary)
+        return 0
+
+    gen.set_defaults(func=dispatch)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -70,8 +70,11 @@ def _fmt(v) -> str:
     return "[" + ", ".join(f"{x:.3f}" for x in a.ravel()) + "]"
 
 
-def plot_task(task, samples, path) -> Path:
-    """PNG: the samples' targets and the scene geometry of ``task`` (top view + heights)."""
+def plot_task(task, samples, path, joints=None, label: str = "generated") -> Path:
+    """PNG: the samples' targets and the scene geometry of ``task`` (top view + heights).
+
+    With ``joints`` (N, T, 22, 3) of generated motions (one per sample), their pelvis and left-wrist
+    paths are drawn over the scene in the top view."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -158,6 +161,8 @@ def plot_task(task, samples, path) -> Path:
         ax_top.set_ylim(-1, 1.4)
         ax_side.set_xticks([0, 1], ["frame 0 (p0)", "frame L-1 (p1)"])
         ax_side.set_ylabel("left-wrist height target (m)")
+    if joints is not None:
+        _motion_paths(ax_top, samples, np.asarray(joints), label)
     ax_top.set_xlabel("x (m)")
     ax_top.set_ylabel("z (m)")
     if name != "hsi1":
@@ -192,6 +197,16 @@ def _source_paths(ax, task, samples) -> None:
             label="source-clip pelvis at 0, L//2, L-1" if k == 0 else None,
         )
         ax.scatter(p[-1:, 0], p[-1:, 1], s=6, color="gray")
+
+
+def _motion_paths(ax, samples, joints, label: str) -> None:
+    """Top view of each generated motion: pelvis (solid) and left wrist (dotted), start marked."""
+    for k, (s, j) in enumerate(zip(samples, joints)):
+        j = j[: s.length]
+        line = ax.plot(j[:, 0, 0], j[:, 0, 2], "-", lw=1.2, label=f"{label} pelvis" if k == 0 else None)[0]
+        ax.plot(j[:, 20, 0], j[:, 20, 2], ":", lw=1.0, color=line.get_color(),
+                label=f"{label} left wrist" if k == 0 else None)
+        ax.scatter(j[:1, 0, 0], j[:1, 0, 2], s=14, color=line.get_color(), marker="o")
 
 
 def task_bar_height(sample) -> float:
