@@ -67,8 +67,10 @@ def _method_overrides(cfg: dict, method_name: str, task_name: str) -> dict:
     fields = METHODS[method_name].Params.__dataclass_fields__
     if "steps" in fields and cfg.get("steps"):
         params["steps"] = int(cfg["steps"])
+    params = {k: v for k, v in params.items() if k in fields}
+    # a run's own method settings are not filtered: a misspelt one is an error (get_method says which)
     params.update(cfg.get("method_config") or {})
-    return {k: v for k, v in params.items() if k in fields}
+    return params
 
 
 def bench_cell(cell) -> dict:
