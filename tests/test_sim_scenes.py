@@ -46,3 +46,35 @@ def test_carried_object_not_reached_is_not_delivered():
     assert res.reason == "not-delivered"
     assert res.diagnostics["stats"]["delivery_error"] > 1.0
     assert res.diagnostics["object_pos"].shape == (30, 3)
+
+
+def test_placed_pieces_share_one_model_and_match_per_placement_models(walk, monkeypatch):
+    """Bars/walls that differ only in pose run in ONE batched rollout (pose set per world); the
+    verdicts and scores equal those of a model compiled for each placement."""
+    from mic_sim.sim import check as check_mod
+
+    scenes = [Barrier(z=1.0, height=1.5), Barrier(x=0.4, z=1.2, height=1.5, yaw=0.3),
+              Barrier(x=3.0, z=1.0, height=1.5, yaw=1.2), Wall(plane=(0.0, 0.0, 1.0, -1.0)),
+              Wall(plane=(0.3, 0.0, 1.0, -6.0))]
+    motions = np.stack([walk] * len(scenes))
+    calls = []
+    run_group = check_mod.SimulationCheck._run_group
+
+    def counting(self, hm, pieces, members):
+        calls.append(len(members))
+        return run_group(self, hm, pieces, members)
+
+    monkeypatch.setattr(check_mod.SimulationCheck, "_run_group", counting)
+    shared = SimulationCheck(scene=scenes, calibration=OPEN)(motions)
+    assert sorted(calls) == [2, 3]  # one rollout for the three bars, one for the two walls
+    want = ["collision:barrier", "collision:barrier", "ok", "collision:wall", "ok"]
+    assert [r.reason for r in shared] == want
+    # the old path: every placement its own compiled model
+    for cls in (Barrier, Wall):
+        monkeypatch.setattr(cls, "canonical", lambda self: self)
+    calls.clear()
+    separate = SimulationCheck(scene=scenes, calibration=OPEN)(motions)
+    assert sorted(calls) == [1] * len(scenes)
+    for a, b in zip(shared, separate):
+        assert a.reason == b.reason
+        assert a.score == pytest.approx(b.score, rel=1e-6, abs=1e-9)

@@ -49,7 +49,7 @@ from mic_sim.sim.humanoid import (
     sole_corners,
 )
 from mic_sim.sim.retarget import Retargeted, assemble_qpos, retarget_many
-from mic_sim.sim.scenes import Area, CarriedObject, Scene, pieces_of
+from mic_sim.sim.scenes import Area, CarriedObject, Scene, canonical, pieces_of
 
 CALIBRATION_FILE = "calibration.json"
 CONTINUOUS_TERMS = ("fell", "residual-exceeded", "penetration", "floating", "skating")
@@ -303,9 +303,13 @@ class SimulationCheck:
             if scene is not None:
                 scene = (scene if isinstance(scene, Scene) else Scene(pieces_of(scene))).resolve(x)
             items.append((i, x, scene))
+        # Motions share one compiled model (and one batched rollout) when their scenes differ only in
+        # where rigid static pieces stand (the HSI-2 bar is placed per motion): those poses are set
+        # per world below, so MIC's candidates do not each compile a model and roll out alone.
         groups: dict = {}
         for i, x, scene in items:
-            groups.setdefault(tuple(pieces_of(scene)), []).append((i, x))
+            pieces = tuple(pieces_of(scene))
+            groups.setdefault(tuple(canonical(p) for p in pieces), []).append((i, x, pieces))
         for key, members in groups.items():
             hm = self._model_for(Scene(key) if key else None)
             for i, res in self._run_group(hm, key, members):
@@ -317,8 +321,8 @@ class SimulationCheck:
         m = hm.model
         cal, fps, k = self.calibration, self.fps, self.substeps
         n = len(members)
-        rets = retarget_many([x for _, x in members], hm.joint_range)
-        Ls = [len(x) for _, x in members]
+        rets = retarget_many([x for _, x, _ in members], hm.joint_range)
+        Ls = [len(x) for _, x, _ in members]
         Tm = max(Ls)
         nstep = (Tm - 1) * k
         nh = hm.hinge_qpos.size
@@ -427,6 +431,8 @@ class SimulationCheck:
                 rbound[b, gid] = np.linalg.norm(geom_size[b, gid])
                 aabb[b, gid] = np.concatenate([np.zeros(3), geom_size[b, gid]])
 
+        self._place_pieces(batch, m, [own for _, _, own in members], body_pos)
+
         out = {
             "sensordata": np.full((n, nstep, m.nsensordata), np.nan),
             mujoco.mjtState.mjSTATE_TIME: np.full((n, nstep, 1), np.nan),
@@ -444,8 +450,22 @@ class SimulationCheck:
         jsat = (np.abs(out["actuator_force"][..., hm.joint_actuators]) >= 0.98 * limit).mean(axis=-1)
 
         area_pieces = [p for p in pieces if isinstance(p, Area)]
-        for b, ((i, _), r, L) in enumerate(zip(members, rets, Ls)):
+        for b, ((i, _, _), r, L) in enumerate(zip(members, rets, Ls)):
             yield i, self._evaluate(hm, r, L, sd[b], tm[b], jsat[b], b in failed, area_pieces, obj)
+
+    @staticmethod
+    def _place_pieces(batch, m, scenes: list[tuple], body_pos: np.ndarray) -> None:
+        """Per-world pose of every placeable scene body (``placements()``: bars, walls).
+        ``body_pos``: the batch's already expanded (live) per-world body positions."""
+        body_quat = None
+        for b, pieces in enumerate(scenes):
+            for piece in pieces:
+                fn = getattr(piece, "placements", None)
+                for name, (pos, quat) in (fn() if fn is not None else {}).items():
+                    if body_quat is None:
+                        body_quat = batch.expand("body_quat")
+                    bid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, name)
+                    body_pos[b, bid], body_quat[b, bid] = pos, quat
 
     def _feedforward(self, hm, rets, Ls, Tm, ang, angv, rpos, rquat, rvel, romg) -> np.ndarray:
         """Joint torques ``(n, Tm, 48)`` of floating-body inverse dynamics of each reference.

@@ -19,8 +19,8 @@ from mic_sim.sim.humanoid import add_contact_sensor, default_offsets
 
 
 def _static_geom(spec: mujoco.MjSpec, name: str, kind, *, pos=None, size=None, fromto=None, quat=None,
-                 collide: bool = True, rgba=(0.6, 0.6, 0.7, 1.0)):
-    g = spec.worldbody.add_geom()
+                 collide: bool = True, rgba=(0.6, 0.6, 0.7, 1.0), parent=None):
+    g = (parent or spec.worldbody).add_geom()
     g.name = name
     g.type = kind
     if fromto is not None:
@@ -54,12 +54,23 @@ class Barrier:
     yaw: float = 0.0
     name: str = "barrier"
 
-    def add_to_spec(self, spec: mujoco.MjSpec, motion: np.ndarray | None = None) -> tuple[str, ...]:
+    def placements(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """{body name: (pos, quat)} in MuJoCo coordinates: the bar's frame (its z along the bar)."""
         c = np.array([self.x, self.height, self.z])
         u = np.array([np.cos(self.yaw), 0.0, np.sin(self.yaw)]) * self.length / 2
         a, b = to_mujoco(c - u), to_mujoco(c + u)
-        _static_geom(spec, self.name, mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=np.concatenate([a, b]),
-                     size=[self.radius], rgba=(0.9, 0.3, 0.2, 1.0))
+        quat = np.zeros(4)
+        mujoco.mju_quatZ2Vec(quat, b - a)
+        return {f"{self.name}_body": ((a + b) / 2, quat)}
+
+    def canonical(self) -> Barrier:
+        """The same bar at the origin: what the compiled model depends on (its pose is per world)."""
+        return replace(self, x=0.0, z=0.0, yaw=0.0)
+
+    def add_to_spec(self, spec: mujoco.MjSpec, motion: np.ndarray | None = None) -> tuple[str, ...]:
+        body = _placed_body(spec, f"{self.name}_body", *self.placements()[f"{self.name}_body"])
+        _static_geom(spec, self.name, mujoco.mjtGeom.mjGEOM_CAPSULE, size=[self.radius, self.length / 2],
+                     rgba=(0.9, 0.3, 0.2, 1.0), parent=body)
         add_contact_sensor(spec, self.name, f"contact_{self.name}")
         return (self.name,)
 
@@ -119,7 +130,8 @@ class Wall:
         s = A * joints[0, 0, 0] + B * joints[0, 0, 1] + C * joints[0, 0, 2] + D
         return replace(self, side=1 if s >= 0 else -1)
 
-    def add_to_spec(self, spec: mujoco.MjSpec, motion: np.ndarray | None = None) -> tuple[str, ...]:
+    def placements(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """{body name: (pos, quat)} in MuJoCo coordinates: the plane's frame, +z into the allowed side."""
         A, B, C, D = (float(v) for v in self.plane)
         n = np.array([A, B, C])
         norm = np.linalg.norm(n)
@@ -127,17 +139,18 @@ class Wall:
             raise ValueError(f"Wall plane {self.plane} has no normal")
         side = 1 if self.side is None else int(np.sign(self.side) or 1)
         point = -D * n / norm**2  # the plane's point closest to the origin
-        normal = to_mujoco(side * n / norm)  # the plane geom's +z points into the allowed side
-        z = np.array([0.0, 0.0, 1.0])
-        axis = np.cross(z, normal)
-        s, c = np.linalg.norm(axis), float(np.dot(z, normal))
-        if s < 1e-9:
-            quat = np.array([1.0, 0.0, 0.0, 0.0]) if c > 0 else np.array([0.0, 1.0, 0.0, 0.0])
-        else:
-            ang = np.arctan2(s, c)
-            quat = np.concatenate([[np.cos(ang / 2)], np.sin(ang / 2) * axis / s])
-        _static_geom(spec, self.name, mujoco.mjtGeom.mjGEOM_PLANE, pos=to_mujoco(point), quat=quat,
-                     size=[5.0, 5.0, 0.05], rgba=(0.5, 0.5, 0.9, 0.5))
+        quat = np.zeros(4)
+        mujoco.mju_quatZ2Vec(quat, to_mujoco(side * n / norm))
+        return {f"{self.name}_body": (to_mujoco(point), quat)}
+
+    def canonical(self) -> Wall:
+        """A wall of the same name and size; its plane is set per world."""
+        return replace(self, plane=(0.0, 0.0, 1.0, -1.0), side=1)
+
+    def add_to_spec(self, spec: mujoco.MjSpec, motion: np.ndarray | None = None) -> tuple[str, ...]:
+        body = _placed_body(spec, f"{self.name}_body", *self.placements()[f"{self.name}_body"])
+        _static_geom(spec, self.name, mujoco.mjtGeom.mjGEOM_PLANE, size=[5.0, 5.0, 0.05],
+                     rgba=(0.5, 0.5, 0.9, 0.5), parent=body)
         add_contact_sensor(spec, self.name, f"contact_{self.name}")
         return (self.name,)
 
@@ -226,6 +239,23 @@ class Scene:
 
     def resolve(self, joints: np.ndarray) -> Scene:
         return Scene(tuple(p.resolve(joints) for p in self.pieces))
+
+
+def _placed_body(spec: mujoco.MjSpec, name: str, pos, quat):
+    """A static body (no joint) whose pose ``SimulationCheck`` may set per world (``body_pos`` /
+    ``body_quat``): its geoms' bounding volumes live in its own frame, so moving the body keeps the
+    collision broadphase right (moving a world-body geom would not)."""
+    body = spec.worldbody.add_body()
+    body.name = name
+    body.pos = np.asarray(pos, dtype=float)
+    body.quat = np.asarray(quat, dtype=float)
+    return body
+
+
+def canonical(piece):
+    """The piece with its per-world placement removed (what a compiled model depends on)."""
+    fn = getattr(piece, "canonical", None)
+    return fn() if fn is not None else piece
 
 
 def pieces_of(scene) -> tuple:
