@@ -44,3 +44,25 @@ def test_a_misspelt_method_setting_is_an_error():
 def test_method_metadata_carries_deviations_for_footnotes():
     meta = bench_method_meta("dno")
     assert meta["label"] == "DNO" and meta["deviations"]
+
+
+def test_table2_set_metrics_from_a_real_store(tmp_path):
+    """FID / Diversity / R-precision through the real hooks on real stored cells (the store's
+    dataframe, not the raw rows, is what the report hands to ``bench_set_metrics``)."""
+    from mic_sim.bench import hooks
+    from mic_sim.bench.executors import SerialExecutor
+    from mic_sim.bench.report import build_tables
+    from mic_sim.bench.store import ResultStore
+
+    cfg = BenchConfig(tables=("table2",), samples=4, steps=4,
+                      task_configs={"HSI-1": {"simulation": False}}, method_configs={"ik": {"iters": 3}})
+    grid = [c for c in build_grid(cfg) if c.method == "mdm"]
+    assert len(grid) == 4
+    store = ResultStore(tmp_path / "run")
+    for _, row, arrays in SerialExecutor().run(bench_cell, grid):
+        store.write(row, arrays)
+    t2 = build_tables(store, cfg, set_metrics_fn=hooks.bench_set_metrics)["table2"].data
+    row = t2[t2.method == "mdm"].iloc[0]
+    assert row["n"] == 4
+    assert np.isfinite([row["fid"], row["diversity"], row["r_prec_top3"]]).all()
+    assert 0.0 <= row["r_prec_top3"] <= 1.0

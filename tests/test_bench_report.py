@@ -114,10 +114,10 @@ def test_table_has_paper_numbers_beside_ours_and_generated_footnotes(tmp_path):
 def test_set_metrics_and_quick_footnotes(tmp_path):
     cfg, store = run_fake(tmp_path, tables=("table2",), quick=True, samples=None)
     t2 = report.build_tables(store, cfg, set_metrics_fn=fakes.bench_set_metrics)["table2"]
-    assert t2.data["n"].eq(4).all() and t2.data["fid"].notna().all()
+    assert t2.data["n"].eq(1).all() and t2.data["fid"].notna().all()
     assert t2.data["fid_paper"].iloc[0] == 0.545
     text = "\n".join(t2.footnotes)
-    assert "HSI-1: 4 samples per row (paper: 544)" in text and "DDIM steps: 10 (paper: 100)" in text
+    assert "HSI-1: 1 samples per row (paper: 544)" in text and "DDIM steps: 10 (paper: 100)" in text
     assert "Quick smoke run" in text
 
 

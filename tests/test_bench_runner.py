@@ -14,7 +14,7 @@ import pytest
 import test_bench_fakes as fakes
 
 from mic_sim.bench.executors import CellFunction, ProcessExecutor, SerialExecutor, execute_cell
-from mic_sim.bench.grid import BenchConfig, build_grid, sample_seed
+from mic_sim.bench.grid import PROTOCOLS, BenchConfig, build_grid, sample_seed
 from mic_sim.bench.report import build_tables, tables_equal
 from mic_sim.bench.runner import run_bench
 from mic_sim.bench.store import ResultStore
@@ -48,8 +48,17 @@ def test_protocol_sample_counts_and_quick():
     cells = build_grid(BenchConfig(tables=("table2",)))
     assert len(cells) == 8 * 544
     quick = BenchConfig(tables=("table4",), quick=True)
-    assert quick.n_samples("HSI-2") == 4 and quick.n_steps() == 10
+    assert quick.n_samples("HSI-2") == 1 and quick.n_steps() == 10
     assert BenchConfig().n_steps() == 100
+    cpu = BenchConfig(protocol="cpu")
+    assert cpu.n_steps() == 10 and cpu.n_samples("HSI-3") == PROTOCOLS["cpu"]["samples"]["HSI-3"]
+    # the protocol's row settings sit under the run's own, MICConfig fields merged
+    mine = BenchConfig(protocol="cpu", method_configs={"mic": {"config": {"temperature": 0.5}}})
+    mc = mine.method_config("mic")
+    assert mc["config"]["temperature"] == 0.5 and mc["config"]["eta"] == 0.0
+    assert mine.cell_config("HSI-2", "mic")["method_config"] == mc
+    with pytest.raises(ValueError, match="unknown protocol"):
+        BenchConfig(protocol="nope")
 
 
 def test_config_hash_separates_configs():
@@ -176,6 +185,8 @@ def test_killed_run_resumes_to_the_same_tables(tmp_path):
         "table3,table4,table5",
         "--samples",
         "4",
+        "--protocol",
+        "paper",
         "--results",
         str(results),
         "--run",

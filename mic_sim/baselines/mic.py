@@ -24,7 +24,8 @@ class MICParams:
     config: dict = field(default_factory=dict)  # MICConfig overrides (variant is set by the row)
     warm_start_iters: int = 20  # CPU budget; see deviations
     warm_start_lr: float = 5e-2
-    warm_start_ode_steps: int = 10
+    warm_start_ode_steps: int | None = None  # None: MIC's own chain (MICConfig.steps), so that the
+    # optimised x_T is optimal for the chain it then drives (with eta = 0 exactly that chain)
     warm_start_text: bool = True
 
 
@@ -49,8 +50,8 @@ class MIC(Method):
         if p.warm_start_iters:
             out.append(
                 f"Warm start: {p.warm_start_iters} DNO-style noise-optimisation iterations through a "
-                f"{p.warm_start_ode_steps}-step chain (text kept); the paper does not give its warm-start "
-                f"budget."
+                f"{p.warm_start_ode_steps or cfg.steps}-step chain (text kept); the paper does not give its "
+                f"warm-start budget."
             )
         else:
             out.append("No warm start.")
@@ -69,7 +70,7 @@ class MIC(Method):
                     record,
                     iters=p.warm_start_iters,
                     lr=p.warm_start_lr,
-                    ode_steps=p.warm_start_ode_steps,
+                    ode_steps=p.warm_start_ode_steps or cfg.steps,
                     warmup=min(50, p.warm_start_iters // 2),
                     decorrelate_scale=1000.0,
                     text_override=None if p.warm_start_text else "",

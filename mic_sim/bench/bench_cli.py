@@ -21,7 +21,7 @@ import shlex
 import sys
 from pathlib import Path
 
-from .grid import TABLES, BenchConfig
+from .grid import PROTOCOLS, TABLES, BenchConfig
 from .runner import run_bench
 from .store import ResultStore
 
@@ -63,6 +63,7 @@ def _config_from_args(args) -> BenchConfig:
         samples=args.samples,
         steps=args.steps,
         quick=args.quick,
+        protocol=args.protocol,
         prior=args.prior,
         device=args.device,
         method_configs=extra.pop("method_configs", {}),
@@ -72,7 +73,12 @@ def _config_from_args(args) -> BenchConfig:
 
 
 def _store(args) -> ResultStore:
-    run = args.run or ("quick" if getattr(args, "quick", False) else "protocol")
+    if args.run:
+        run = args.run
+    elif getattr(args, "quick", False):
+        run = "quick"
+    else:
+        run = "protocol" if getattr(args, "protocol", "cpu") == "cpu" else str(args.protocol)
     return ResultStore(Path(args.results) / run)
 
 
@@ -97,8 +103,15 @@ def _add_common(p: argparse.ArgumentParser) -> None:
 def _add_config(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tables", type=_tables, default=tuple(TABLES), help="comma list (default: all five)")
     p.add_argument("--quick", action="store_true", help="a few samples per task and fewer steps (smoke run)")
-    p.add_argument("--samples", type=int, default=None, help="samples per task (default: the paper's)")
-    p.add_argument("--steps", type=int, default=None, help="DDIM steps (default: 100; --quick: 10)")
+    p.add_argument(
+        "--protocol",
+        choices=tuple(PROTOCOLS),
+        default="cpu",
+        help="cpu (default): fewer samples, 10 DDIM steps, smaller budgets, fits ~1 h on 2 cores; "
+        "paper: 32 motions per task (544 for HSI-1), DDIM 100 (days on a CPU)",
+    )
+    p.add_argument("--samples", type=int, default=None, help="samples per task (default: the protocol's)")
+    p.add_argument("--steps", type=int, default=None, help="DDIM steps (default: the protocol's; quick: 10)")
     p.add_argument("--seed", type=int, default=10, help="base seed; per-sample seeds derive from it")
     p.add_argument(
         "--prior",

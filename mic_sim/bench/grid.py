@@ -61,6 +61,43 @@ PAPER_PROTOCOL: dict[str, Any] = {
     "mic_samples_m": 16,
 }
 
+# What fits the 2-core CPU the benchmark is meant to finish on in under two hours (issue #8): the
+# same grid, fewer samples, a 10-step DDIM chain for every row, and smaller optimisation budgets.
+# Every number here becomes a footnote of every table it touches (``protocol_notes``).
+_MIC_CPU = {"warm_start_iters": 50, "config": {"eta": 0.0, "simulation_window": [0.0, 0.6],
+                                               "simulation_stride": 3}}
+PROTOCOLS: dict[str, dict[str, Any]] = {
+    "paper": {"samples": dict(PAPER_PROTOCOL["samples"]), "steps": PAPER_PROTOCOL["steps"],
+              "method_configs": {}, "notes": []},
+    "cpu": {
+        "samples": {"HSI-1": 8, "HSI-2": 6, "HSI-3": 8, "GEO-1": 4, "HOI-1": 4},
+        "steps": 10,
+        "method_configs": {
+            "dno": {"iters": 100},
+            **{m: _MIC_CPU for m in ("mic", "mic_separate", "mic_no_regulation", "mic_no_allocation",
+                                     "mic_no_coordination")},
+        },
+        "notes": [
+            "CPU protocol (`--protocol cpu`, the default of `tox -e bench`): every row samples with the "
+            "same 10-step DDIM chain (paper: 100) so that the whole grid fits about an hour on 2 cores.",
+            "MIC rows: 50 warm-start iterations (DNO's optimiser through the same 10-step chain), then "
+            "the step-wise control with DDIM eta = 0 (control enters as the mean shift sigma_c u, see "
+            "mic_sim.control.controller) so that the warm-started x_T keeps its meaning; the simulation "
+            "criterion is queried on every 3rd step with normalised t <= 0.6 (paper: every step).",
+            "DNO: 100 iterations (reference editing evaluation: 300).",
+        ],
+    },
+}
+# --quick: one sample per task and small optimisation budgets: a smoke run of every row in minutes.
+_MIC_QUICK = {"warm_start_iters": 10, "config": {"eta": 0.0, "simulation_window": [0.0, 0.6],
+                                                 "simulation_stride": 3}}
+QUICK_METHOD_CONFIGS: dict[str, dict] = {
+    "dno": {"iters": 20},
+    "progmogen": {"iters": 10, "lr_epochs": None},
+    **{m: _MIC_QUICK for m in ("mic", "mic_separate", "mic_no_regulation", "mic_no_allocation",
+                               "mic_no_coordination")},
+}
+
 _T1_BASE = ("mdm", "ik", "ik_reg", "dno", "progmogen", "realign", "mic")
 _T1_EDIT = ("mdm", "mdm_edit", "priormdm", "ik", "ik_reg", "dno", "progmogen", "realign", "mic")
 
@@ -161,13 +198,18 @@ class BenchConfig:
     samples: int | dict[str, int] | None = None
     steps: int | None = None
     quick: bool = False
-    quick_samples: int = 4
+    quick_samples: int = 1
     quick_steps: int = 10
+    protocol: str = "paper"
     prior: str = "shipped"
     device: str = "cpu"
     method_configs: dict[str, dict] = field(default_factory=dict)
     task_configs: dict[str, dict] = field(default_factory=dict)
     extra: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self):
+        if self.protocol not in PROTOCOLS:
+            raise ValueError(f"unknown protocol {self.protocol!r}; known: {sorted(PROTOCOLS)}")
 
     def n_samples(self, task: str) -> int:
         if isinstance(self.samples, dict) and task in self.samples:
@@ -176,12 +218,25 @@ class BenchConfig:
             return self.samples
         if self.quick:
             return self.quick_samples
-        return int(PAPER_PROTOCOL["samples"][task])
+        return int(PROTOCOLS[self.protocol]["samples"][task])
 
     def n_steps(self) -> int:
         if self.steps is not None:
             return int(self.steps)
-        return self.quick_steps if self.quick else int(PAPER_PROTOCOL["steps"])
+        return self.quick_steps if self.quick else int(PROTOCOLS[self.protocol]["steps"])
+
+    def method_config(self, method: str) -> dict:
+        """The protocol's settings of a row (``--quick``'s when quick), under the run's own."""
+        base = QUICK_METHOD_CONFIGS if self.quick else PROTOCOLS[self.protocol]["method_configs"]
+        out = dict(base.get(method, {}))
+        own = dict(self.method_configs.get(method, {}))
+        if "config" in out and "config" in own:
+            own["config"] = {**out["config"], **own["config"]}
+        out.update(own)
+        return out
+
+    def protocol_notes(self) -> list[str]:
+        return [] if self.quick else list(PROTOCOLS[self.protocol]["notes"])
 
     def cell_config(self, task: str, method: str) -> dict:
         """What the cell function receives and what its hash covers (never the table).
@@ -199,7 +254,7 @@ class BenchConfig:
             "quick": bool(self.quick),
             "prior": self.prior,
             "device": self.device,
-            "method_config": self.method_configs.get(method, {}),
+            "method_config": self.method_config(method),
             "task_config": self.task_configs.get(task, {}),
             "extra": self.extra,
         }

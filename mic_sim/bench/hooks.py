@@ -67,9 +67,14 @@ def _method_overrides(cfg: dict, method_name: str, task_name: str) -> dict:
     fields = METHODS[method_name].Params.__dataclass_fields__
     if "steps" in fields and cfg.get("steps"):
         params["steps"] = int(cfg["steps"])
+    elif "config" in fields and cfg.get("steps"):  # MIC rows: the DDIM steps live in MICConfig
+        params["config"] = {**params.get("config", {}), "steps": int(cfg["steps"])}
     params = {k: v for k, v in params.items() if k in fields}
     # a run's own method settings are not filtered: a misspelt one is an error (get_method says which)
-    params.update(cfg.get("method_config") or {})
+    own = dict(cfg.get("method_config") or {})
+    if "config" in own and "config" in params:  # MICConfig overrides merge, they do not replace
+        own["config"] = {**params["config"], **own["config"]}
+    params.update(own)
     return params
 
 
@@ -157,13 +162,15 @@ def bench_set_metrics(task, method, rows, load_arrays) -> dict:
     """FID (against the evaluator's stored real test-split statistics), Diversity and R-precision top 3
     over a row's generated motions (Table 2)."""
     from ..metrics.evaluator import generative_metrics
+    from ..metrics.t2m import R_PRECISION_BATCH, diversity, r_precision
 
     ev = _evaluator()
     joints, lengths, prompts = [], [], []
-    for key, info in zip(rows["key"], rows["info"]):
+    # rows: the store's dataframe, cell info flattened to ``info_<name>`` columns
+    for key, length, prompt in zip(rows["key"], rows["info_length"], rows["info_prompt"]):
         joints.append(load_arrays(key)["joints"])
-        lengths.append(int(info["length"]))
-        prompts.append(str(info["prompt"]))
+        lengths.append(int(length))
+        prompts.append(str(prompt))
     F = max(lengths)
     batch = np.zeros((len(joints), F, 22, 3), dtype=np.float32)
     for i, j in enumerate(joints):
@@ -171,11 +178,19 @@ def bench_set_metrics(task, method, rows, load_arrays) -> dict:
         batch[i, len(j):] = j[-1]
     gen = ev.embed_joints(batch, np.array(lengths))
     text = ev.embed_text(prompts)
-    # FID against the real test split's statistics stored in the evaluator (no dataset needed here);
-    # generative_metrics' own FID slot is fed the generated set itself and ignored.
-    m = generative_metrics(gen, text, gen, np.random.default_rng(0))
-    return {"fid": ev.fid_to_reference(gen, "test"), "diversity": m["diversity"],
-            "r_prec_top3": m["r_precision_top3"]}
+    # a set of one motion has no covariance: FID / Diversity / R-precision are undefined (NaN)
+    out = {"fid": ev.fid_to_reference(gen, "test") if len(gen) >= 2 else np.nan}
+    if len(gen) >= R_PRECISION_BATCH:
+        # FID against the real test split's statistics stored in the evaluator (no dataset needed
+        # here); generative_metrics' own FID slot is fed the generated set itself and ignored.
+        m = generative_metrics(gen, text, gen, np.random.default_rng(0))
+        out.update(diversity=m["diversity"], r_prec_top3=m["r_precision_top3"])
+    else:  # fewer motions than one batch of 32: one batch of all of them (footnoted by the report)
+        top, _ = r_precision(text, gen, rng=np.random.default_rng(0), batch_size=len(gen)) if len(
+            gen) >= 4 else ([np.nan] * 3, None)
+        out.update(diversity=diversity(gen, np.random.default_rng(0), len(gen)) if len(gen) >= 2 else np.nan,
+                   r_prec_top3=float(top[2]))
+    return out
 
 
 def bench_method_meta(method: str) -> dict:

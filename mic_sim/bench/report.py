@@ -142,7 +142,18 @@ def protocol_footnotes(config: BenchConfig, spec: TableSpec) -> list[str]:
     if config.device != "cpu":
         notes.append(f"Cells ran on {config.device}: bit-for-bit determinism is only promised on the CPU.")
     if config.quick:
-        notes.append("Quick smoke run (--quick): fewer samples and steps than the protocol.")
+        notes.append("Quick smoke run (--quick): one sample per task, 10 DDIM steps and small optimisation "
+                     "budgets (mic_sim.bench.grid.QUICK_METHOD_CONFIGS): a smoke test, not a result.")
+    notes += config.protocol_notes()
+    if any(m in spec.metrics for m in SET_METRICS):
+        for task in spec.tasks:
+            n = config.n_samples(task)
+            if n < 32:
+                notes.append(
+                    f"{task}: FID, Diversity and R-precision from {n} motions per row; R-precision ranks "
+                    f"each motion among its {n} prompts (one batch of {n}; paper: batches of 32, chance "
+                    f"top-3 = 3/32), FID from {n} embeddings: not comparable with the paper's."
+                )
     if config.seed != 10:
         notes.append(
             f"Base seed {config.seed} (ProgMoGen protocol: 10); per-sample seeds are derived, not drawn."
