@@ -197,3 +197,19 @@ def test_markdown_and_latex_escape():
             pd.DataFrame(columns=["task", "method", "status"]), TABLES["table4"], BenchConfig(samples=1)
         )["c_err"].iloc[0]
     )
+
+
+def test_extra_table_of_every_row_shares_cells_and_borrows_paper_numbers(tmp_path):
+    from mic_sim.bench.grid import METHOD_LABELS, build_grid
+
+    cfg, store = run_fake(tmp_path, tables=("table1", "rows_hsi3"), samples=1)
+    assert BenchConfig().tables == tuple(TABLES)  # not run by default
+    hsi3 = {c.method: c.key for c in build_grid(cfg) if c.task == "HSI-3"}
+    assert set(hsi3) == set(METHOD_LABELS)  # each (task, method) once, though both tables list it
+    t = report.build_tables(store, cfg)
+    rows = t["rows_hsi3"].data.set_index("method")
+    assert len(rows) == len(METHOD_LABELS) and rows["n"].eq(1).all()
+    t1 = t["table1"].data.set_index(["task", "method"])
+    assert rows.loc["mic", "c_err"] == t1.loc[("HSI-3", "mic"), "c_err"]
+    assert rows.loc["mic", "c_err_paper"] == 0.004  # Table 1's HSI-3 MIC
+    assert math.isnan(rows.loc["baseline_b", "c_err_paper"])  # the paper has no HSI-3 Baseline B

@@ -21,7 +21,7 @@ import shlex
 import sys
 from pathlib import Path
 
-from .grid import PROTOCOLS, TABLES, BenchConfig
+from .grid import ALL_TABLES, PROTOCOLS, TABLES, BenchConfig
 from .runner import run_bench
 from .store import ResultStore
 
@@ -45,9 +45,9 @@ def load_hooks(name: str) -> dict:
 
 def _tables(text: str) -> tuple[str, ...]:
     names = tuple(t.strip() for t in text.split(",") if t.strip())
-    unknown = [n for n in names if n not in TABLES]
+    unknown = [n for n in names if n not in ALL_TABLES]
     if unknown:
-        raise argparse.ArgumentTypeError(f"unknown table(s) {unknown}; known: {','.join(TABLES)}")
+        raise argparse.ArgumentTypeError(f"unknown table(s) {unknown}; known: {','.join(ALL_TABLES)}")
     return names
 
 
@@ -101,7 +101,9 @@ def _add_common(p: argparse.ArgumentParser) -> None:
 
 
 def _add_config(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--tables", type=_tables, default=tuple(TABLES), help="comma list (default: all five)")
+    extra_tables = ",".join(k for k in ALL_TABLES if k not in TABLES)
+    p.add_argument("--tables", type=_tables, default=tuple(TABLES),
+                   help=f"comma list (default: the paper's five; also: {extra_tables})")
     p.add_argument("--quick", action="store_true", help="a few samples per task and fewer steps (smoke run)")
     p.add_argument(
         "--protocol",

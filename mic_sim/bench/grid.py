@@ -151,6 +151,19 @@ TABLES: dict[str, TableSpec] = {
 }
 
 
+# Tables that are not in the paper, selectable with ``--tables`` but not run by default. ``rows_hsi3``:
+# every comparison row on HSI-3 (issue #7's C.Err and wall-time measurement); it shares the Table 1
+# HSI-3 cells, so after the protocol run it computes only the rows Table 1 does not have.
+EXTRA_TABLES: dict[str, TableSpec] = {
+    "rows_hsi3": TableSpec(
+        "rows_hsi3",
+        "Every comparison row on HSI-3 (not a paper table; paper values from Table 1 where it has the row)",
+        tuple(("HSI-3", m) for m in METHOD_LABELS),
+    ),
+}
+ALL_TABLES: dict[str, TableSpec] = {**TABLES, **EXTRA_TABLES}
+
+
 def stable_hash(obj: Any, n: int = 12) -> str:
     """A hash of a JSON-able object that is stable across processes and Python versions."""
     text = json.dumps(obj, sort_keys=True, separators=(",", ":"), default=str)
@@ -266,10 +279,10 @@ class BenchConfig:
 
 
 def table_specs(names: tuple[str, ...] | list[str]) -> list[TableSpec]:
-    unknown = [n for n in names if n not in TABLES]
+    unknown = [n for n in names if n not in ALL_TABLES]
     if unknown:
-        raise ValueError(f"unknown table(s) {unknown}; known: {sorted(TABLES)}")
-    return [TABLES[n] for n in names]
+        raise ValueError(f"unknown table(s) {unknown}; known: {sorted(ALL_TABLES)}")
+    return [ALL_TABLES[n] for n in names]
 
 
 def build_grid(config: BenchConfig) -> list[Cell]:

@@ -38,9 +38,17 @@ PAPER_SUFFIX = "_paper"
 
 
 def load_paper_table(name: str) -> pd.DataFrame:
-    """The paper's Table ``name`` ("table1".."table5") as transcribed in ``paper_tables/``."""
-    with resources.files("mic_sim.bench").joinpath(f"paper_tables/{name}.csv").open("r") as fh:
-        return pd.read_csv(fh)
+    """The paper's Table ``name`` ("table1".."table5") as transcribed in ``paper_tables/``; for a
+    table that is not the paper's, every (task, method) the paper prints anywhere (first table wins)."""
+    files = resources.files("mic_sim.bench").joinpath("paper_tables")
+    if files.joinpath(f"{name}.csv").is_file():
+        with files.joinpath(f"{name}.csv").open("r") as fh:
+            return pd.read_csv(fh)
+    frames = []
+    for i in range(1, 6):
+        with files.joinpath(f"table{i}.csv").open("r") as fh:
+            frames.append(pd.read_csv(fh))
+    return pd.concat(frames, ignore_index=True).drop_duplicates(["task", "method"]).reset_index(drop=True)
 
 
 def select_cells(store_df: pd.DataFrame, config: BenchConfig) -> pd.DataFrame:
