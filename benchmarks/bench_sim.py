@@ -7,6 +7,9 @@ preparation and evaluation included) and (3) their ratio, for each timestep aske
 
     python benchmarks/bench_sim.py [--dt 0.01 0.005] [--repeats 3] [--json OUT]
 
+(4) the HSI-2 case of 16 motions with a differently placed bar each: one shared model against one
+model per placement (the baseline), as a speed-up ratio.
+
 Motions: the first 16 clips of ``tests/fixtures/real_clips.npz`` cut or padded to 196 frames when
 that file exists, else synthetic squats. Goals: check >= 0.8 x raw, 16 x 196 frames <= 1 s.
 """
@@ -88,6 +91,34 @@ def check_rate(x: np.ndarray, dt: float, threads: int, repeats: int) -> tuple[fl
     return N * nstep / best, best, reasons
 
 
+def placed_scene_ratio(x: np.ndarray, threads: int, repeats: int) -> tuple[float, float]:
+    """Seconds for the 16 motions with one HSI-2-style bar each (a different pose per motion):
+    (shared: one model, poses set per world; baseline: one compiled model and rollout per pose, the
+    path before placeable pieces). Fresh model caches for both, so compiles are counted."""
+    from mic_sim.sim import Barrier
+    from mic_sim.sim import check as check_mod
+
+    bars = [Barrier(x=0.1 * i, z=1.0 + 0.05 * i, height=1.0, yaw=0.2 * i) for i in range(N)]
+
+    def timed() -> float:
+        best = np.inf
+        for _ in range(repeats):
+            check_mod._MODEL_CACHE.clear()
+            t0 = time.perf_counter()
+            SimulationCheck(scene=bars, nthread=threads)(x)
+            best = min(best, time.perf_counter() - t0)
+        return best
+
+    shared = timed()
+    original = Barrier.canonical
+    Barrier.canonical = lambda self: self  # every pose its own model: the old behaviour
+    try:
+        separate = timed()
+    finally:
+        Barrier.canonical = original
+    return shared, separate
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--dt", type=float, nargs="+", default=[0.01, 0.005])
@@ -110,8 +141,13 @@ def main(argv=None) -> int:
         print(f"dt={dt:.3f}: raw batched {raw:9.0f} steps/s | check {eff:9.0f} steps/s "
               f"({wall:.3f} s for {N}x{T}) | ratio {eff / raw:.2f} | goals: ratio>=0.8 "
               f"{'met' if eff / raw >= 0.8 else 'NOT met'}, <=1 s {'met' if wall <= 1.0 else 'NOT met'}")
+    shared, separate = placed_scene_ratio(x, args.threads, args.repeats)
+    print(f"per-motion bar poses (HSI-2): shared model {shared:.3f} s vs one model per pose "
+          f"{separate:.3f} s for {N}x{T} (compiles included) | speed-up {separate / shared:.1f}x")
     if args.json:
-        args.json.write_text(json.dumps({"source": source, "load": load, "rows": rows}, indent=2))
+        args.json.write_text(json.dumps({"source": source, "load": load, "rows": rows,
+                                         "placed_scene_s": {"shared": shared, "separate": separate}},
+                                        indent=2))
     return 0
 
 

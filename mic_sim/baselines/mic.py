@@ -6,6 +6,14 @@ Warm start (paper Sec. 4, implementation details: "we adopt the optimization str
 methods [DNO, ProgMoGen] as a warm start"): x_T is first optimised by ``optimize_noise`` on the
 differentiable terms (objectives + surrogates), then MIC samples from it. ``warm_start_iters = 0``
 turns it off.
+
+The warm start optimises x_T for one particular chain, so it only carries over when MIC then runs
+that chain: by default it optimises through MIC's own DDIM steps, and with ``MICConfig.eta = 0``
+MIC's chain is exactly that deterministic chain plus the control (the criterion control then enters
+as a mean shift, see ``mic_sim.control.controller``). Measured on HSI-2 sample 0 (shipped prior,
+no simulation criterion, 1 thread): 20 iterations through a 10-step chain followed by 50 stochastic
+(eta = 1) steps left C.Err at 0.357 (unconstrained 0.368); 100 iterations through the same 10-step
+chain gave 0.066 with eta = 1 and 0.000 with eta = 0.
 """
 
 from __future__ import annotations

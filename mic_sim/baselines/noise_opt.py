@@ -218,9 +218,9 @@ class DNO(Method):
         out = []
         if p.iters != 300:
             out.append(
-                f"{p.iters} optimisation iterations (reference editing eval: 300): CPU cost, measured 2.3 s "
-                f"per iteration for one 196-frame motion (1.4 s per motion in batches of 4) on a 256-wide "
-                f"4-layer prior, 1 thread of a shared 2-core CPU."
+                f"{p.iters} optimisation iterations (reference editing eval: 300): CPU cost (about 0.6 s "
+                f"per iteration for one 196-frame motion on the shipped prior, 1 thread; see the timing "
+                f"table)."
                 if p.iters < 300
                 else f"{p.iters} optimisation iterations (reference editing eval: 300)."
             )
