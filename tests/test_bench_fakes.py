@@ -44,7 +44,8 @@ def bench_cell(cell) -> dict:
             "passed": passed,
         },
         "pass_reason": "ok" if passed else str(rng.choice(REASONS)),
-        "timings": {"generate_s": 0.001 * (1 + cell.sample)},
+        "timings": {"generate_s": 0.001 * (1 + cell.sample), "method_simulation_s": 0.0004,
+                    "method_denoiser_s": 0.0002 * (1 + cell.sample)},
         "arrays": {"joints": joints.astype(np.float32), "embedding": rng.normal(size=8).astype(np.float32)},
         "info": {"length": T - 2 - cell.sample % 3, "prompt": f"a person walks ({cell.task})"},
     }

@@ -160,6 +160,9 @@ def test_writers_and_plots(tmp_path):
     mic_t = timing.set_index("method").loc["mic"]
     assert mic_t["motions"] == 2 * 3 - 2  # HSI-1 and HSI-2 x 3 samples, sample 2 fails in each
     assert mic_t["per_motion_mean_s"] == pytest.approx(0.0015)  # the cells' generate_s (samples 0, 1)
+    # the split: means per motion of what the method booked, the rest as "other"
+    assert mic_t["simulation_s"] == pytest.approx(0.0004) and mic_t["denoiser_s"] == pytest.approx(0.0003)
+    assert mic_t["backward_s"] == 0.0 and mic_t["other_s"] == pytest.approx(0.0015 - 0.0007)
     errs = pd.read_csv(out / "errors.csv")
     assert len(errs) == 2 and "fake failure" in errs["error"][0]
     for task in ("HSI-1", "HSI-2"):

@@ -310,9 +310,15 @@ def write_table(table: Table, out_dir: str | Path) -> dict[str, Path]:
 
 
 # ------------------------------------------------------------------------------------- timing
+# The parts a method's timer books (mic_sim.control.gradient.Timer, baselines' timers).
+SPLIT_PARTS = ("denoiser", "backward", "constraints", "simulation")
+
+
 def timing_table(rows: pd.DataFrame, store: ResultStore | None = None) -> pd.DataFrame:
-    """Per-motion wall time of every method (the cell's ``generate_s`` if reported, else the whole cell)
-    and the bench's total (sum of cell times, and wall time of all invocations)."""
+    """Per-motion wall time of every method (the cell's ``generate_s`` if reported, else the whole cell),
+    its split into denoiser / backward / constraints / simulation / other (means per motion; ``check_s``
+    = the evaluation's own simulation check, not part of the method) and the bench's total (sum of
+    cell times, and wall time of all invocations)."""
     ok = rows[rows["status"] == "ok"] if len(rows) else rows
     out = []
     if len(ok):
@@ -322,19 +328,28 @@ def timing_table(rows: pd.DataFrame, store: ResultStore | None = None) -> pd.Dat
                 if "time_generate_s" in g and g["time_generate_s"].notna().all()
                 else g["time_cell_s"]
             )
-            out.append(
-                {
-                    "method": method,
-                    "label": METHOD_LABELS.get(method, method),
-                    "motions": len(g),
-                    "per_motion_mean_s": float(per.mean()),
-                    "per_motion_median_s": float(per.median()),
-                    "cell_total_s": float(g["time_cell_s"].sum()),
-                }
-            )
+            rec = {
+                "method": method,
+                "label": METHOD_LABELS.get(method, method),
+                "motions": len(g),
+                "per_motion_mean_s": float(per.mean()),
+                "per_motion_median_s": float(per.median()),
+            }
+            # where a motion's time goes (means per motion; "other" = the rest of generation)
+            booked = 0.0
+            for part in SPLIT_PARTS:
+                col = f"time_method_{part}_s"
+                v = float(g[col].fillna(0.0).mean()) if col in g else 0.0
+                rec[f"{part}_s"] = v
+                booked += v
+            rec["other_s"] = max(rec["per_motion_mean_s"] - booked, 0.0)
+            rec["check_s"] = float(g["time_check_s"].mean()) if "time_check_s" in g else math.nan
+            rec["cell_total_s"] = float(g["time_cell_s"].sum())
+            out.append(rec)
     df = pd.DataFrame(
         out,
-        columns=["method", "label", "motions", "per_motion_mean_s", "per_motion_median_s", "cell_total_s"],
+        columns=["method", "label", "motions", "per_motion_mean_s", "per_motion_median_s",
+                 *[f"{p}_s" for p in SPLIT_PARTS], "other_s", "check_s", "cell_total_s"],
     )
     if len(df):  # the paper's row order, then any other method by name
         order = {m: i for i, m in enumerate(METHOD_LABELS)}
