@@ -66,3 +66,16 @@ def test_table2_set_metrics_from_a_real_store(tmp_path):
     assert row["n"] == 4
     assert np.isfinite([row["fid"], row["diversity"], row["r_prec_top3"]]).all()
     assert 0.0 <= row["r_prec_top3"] <= 1.0
+
+
+def test_footnotes_describe_the_run_not_the_row_defaults():
+    """The CPU protocol's 10 steps and MIC's warm start reach the deviations the report prints."""
+    from mic_sim.bench.grid import BenchConfig as BC
+
+    cfg = BC(protocol="cpu")
+    mic = bench_method_meta("mic", cfg.cell_config("HSI-2", "mic"))["deviations"]
+    assert any("DDIM 10 steps" in d for d in mic), mic
+    assert any("50 DNO-style" in d and "10-step chain" in d for d in mic), mic
+    mdm = bench_method_meta("mdm", cfg.cell_config("HSI-2", "mdm"))["deviations"]
+    assert not any("DDIM 50" in d for d in mdm), mdm
+    assert any("DDIM 50" in d for d in bench_method_meta("mdm")["deviations"])  # the row's default

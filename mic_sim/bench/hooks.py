@@ -193,10 +193,15 @@ def bench_set_metrics(task, method, rows, load_arrays) -> dict:
     return out
 
 
-def bench_method_meta(method: str) -> dict:
+def bench_method_meta(method: str, cell_config: dict | None = None) -> dict:
+    """A row's label and deviations; with ``cell_config`` (``BenchConfig.cell_config(task, method)``)
+    for the parameters the run actually used on that task (steps, protocol settings, reference
+    overrides), so that the footnotes describe the run and not the row's defaults."""
     from ..baselines.registry import method_metadata
 
-    return method_metadata(method)
+    if cell_config is None:
+        return method_metadata(method)
+    return method_metadata(method, **_method_overrides(cell_config, method, cell_config["task"]))
 
 
 def bench_task_meta(task: str) -> dict:

@@ -8,6 +8,7 @@ here is typed per run.
 
 from __future__ import annotations
 
+import inspect
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -130,6 +131,17 @@ def _fmt(x) -> str:
     return f"{float(x):.3f}"
 
 
+def _method_meta(fn: MetaFn | None, method: str, cell_config: dict) -> dict:
+    """``fn(method, cell_config)`` when the hook takes the run's cell config, else ``fn(method)``."""
+    if fn is None:
+        return {}
+    try:
+        n_params = len(inspect.signature(fn).parameters)
+    except (TypeError, ValueError):
+        n_params = 1
+    return fn(method, cell_config) if n_params >= 2 else fn(method)
+
+
 def _label(method: str, meta: dict) -> str:
     return str(meta.get("label") or METHOD_LABELS.get(method, method))
 
@@ -197,7 +209,7 @@ def build_table(
     }
     labels, notes = [], []
     for rec in agg.itertuples(index=False):
-        meta = method_meta(rec.method) if method_meta else {}
+        meta = _method_meta(method_meta, rec.method, config.cell_config(rec.task, rec.method))
         labels.append(_label(rec.method, meta))
         refs = list(task_refs[rec.task])
         refs += [note(f"{_label(rec.method, meta)}: {d}") for d in (meta.get("deviations") or [])]
@@ -372,7 +384,7 @@ def timing_table(rows: pd.DataFrame, store: ResultStore | None = None) -> pd.Dat
 def write_timing(df: pd.DataFrame, out_dir: str | Path) -> dict[str, Path]:
     out_dir = Path(out_dir)
     show = df.copy()
-    for c in ("per_motion_mean_s", "per_motion_median_s", "cell_total_s", "wall_total_s"):
+    for c in [c for c in show.columns if c.endswith("_s")]:
         if c in show:
             show[c] = show[c].map(
                 lambda x: "–" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.3f}"
