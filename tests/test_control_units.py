@@ -209,3 +209,20 @@ def test_config_validation_and_roundtrip():
             MICConfig(**bad)
     with pytest.raises(ValueError):
         MICConfig.from_dict({"nope": 1})
+
+
+def test_objective_clip_bounds_the_rms_and_keeps_direction():
+    import torch
+
+    from mic_sim.control.controller import clip_rms
+
+    g = torch.Generator().manual_seed(0)
+    u = torch.randn(3, 2, 6, 4, generator=g)
+    u[:, 0] *= torch.tensor([0.1, 5.0, 50.0]).view(3, 1, 1)
+    u[:, 1] *= 0.2
+    out = clip_rms(u, 1.0)
+    rms0 = out[:, 0].flatten(1).norm(dim=1) / 24**0.5
+    assert torch.allclose(out[0], u[0]) and torch.allclose(out[:, 1], u[:, 1])  # within bounds: unchanged
+    assert torch.allclose(rms0[1:], torch.ones(2), atol=1e-6)  # clipped exactly to the bound
+    cos = torch.nn.functional.cosine_similarity(out[1:, 0].flatten(1), u[1:, 0].flatten(1))
+    assert torch.allclose(cos, torch.ones(2), atol=1e-6)  # same direction

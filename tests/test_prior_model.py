@@ -279,3 +279,14 @@ def test_temporal_conv_zero_init_and_padding_independence(param):
     assert not torch.allclose(a, base(x, t, e, None, lengths))
     with pytest.raises(ValueError):
         tiny_denoiser(temporal_conv=4)
+
+
+def test_flush_denormals_flushes_subnormal_floats():
+    """mic_sim.prior.numerics: subnormals (here 1e-40 in float32) become 0 after flush_denormals()."""
+    import torch
+
+    from mic_sim.prior.numerics import flush_denormals
+
+    flush_denormals()
+    x = torch.tensor([1e-40, 1.0], dtype=torch.float32)
+    assert (x * 1.0)[0].item() == 0.0 and (x * 1.0)[1].item() == 1.0

@@ -65,7 +65,7 @@ PAPER_PROTOCOL: dict[str, Any] = {
 # same grid, fewer samples, a 10-step DDIM chain for every row, and smaller optimisation budgets.
 # Every number here becomes a footnote of every table it touches (``protocol_notes``).
 _MIC_CPU = {"warm_start_iters": 50, "config": {"eta": 0.0, "simulation_window": [0.0, 0.6],
-                                               "simulation_stride": 3}}
+                                               "simulation_stride": 3, "objective_clip": 1.0}}
 PROTOCOLS: dict[str, dict[str, Any]] = {
     "paper": {"samples": dict(PAPER_PROTOCOL["samples"]), "steps": PAPER_PROTOCOL["steps"],
               "method_configs": {}, "notes": []},
@@ -83,7 +83,9 @@ PROTOCOLS: dict[str, dict[str, Any]] = {
             "MIC rows: 50 warm-start iterations (DNO's optimiser through the same 10-step chain), then "
             "the step-wise control with DDIM eta = 0 (control enters as the mean shift sigma_c u, see "
             "mic_sim.control.controller) so that the warm-started x_T keeps its meaning; the simulation "
-            "criterion is queried on every 3rd step with normalised t <= 0.6 (paper: every step).",
+            "criterion is queried on every 3rd step with normalised t <= 0.6 (paper: every step); each "
+            "objective control is bounded to RMS 1 noise unit over its scope (MICConfig.objective_clip; "
+            "the paper has no bound).",
             "DNO: 100 iterations (reference editing evaluation: 300).",
         ],
     },

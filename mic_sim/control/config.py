@@ -49,6 +49,12 @@ class MICConfig:
         the objective's inverse temperature).
       grad_wrt: "xt" differentiates through the denoiser (Eq. 10 as written, default); "x0" takes the
         gradient w.r.t. the Tweedie estimate only (Jacobian taken as identity; no denoiser backward).
+      objective_clip: bound on each objective control's RMS over the whole state, in noise units
+        (None: no bound, the paper's Eq. 10). Our safeguard: Eq. 9's criterion controls are weighted means of
+        unit-variance noise and so are bounded by construction, Eq. 10's are not; with a 10-step chain
+        (large sigma_c) and objective_scale 100 one GEO-1 motion of the first CPU run diverged (C.Err
+        8.9 m, max acc 13 m/frame^2). 1.0 lets an objective move the state by at most one noise unit
+        per step (as much as one noise draw), commensurate with the criteria.
 
     Feedback regulator (Eq. 11)
       w_init: W_k at the first step; w_max: projection bound; gamma: integral gain; ema_rate: beta in
@@ -99,6 +105,7 @@ class MICConfig:
     # Eq. 10
     objective_scale: float = 100.0
     grad_wrt: str = "xt"
+    objective_clip: float | None = 1.0
     # Eq. 11
     w_init: float = 1.0
     w_max: float = 3.0
@@ -136,6 +143,8 @@ class MICConfig:
             raise ValueError(f"lookahead must be one of {LOOKAHEADS}, got {self.lookahead!r}")
         if not self.data_var > 0:
             raise ValueError(f"data_var must be > 0, got {self.data_var}")
+        if self.objective_clip is not None and not self.objective_clip > 0:
+            raise ValueError(f"objective_clip must be > 0 or None, got {self.objective_clip}")
         if self.grad_wrt not in GRAD_WRT:
             raise ValueError(f"grad_wrt must be one of {GRAD_WRT}, got {self.grad_wrt!r}")
         if not 0 <= self.w_init <= self.w_max:

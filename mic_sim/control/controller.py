@@ -75,7 +75,16 @@ from .path_integral import (
 )
 from .regulator import FeedbackRegulator
 
-__all__ = ["MICController", "StepRecord", "control_sigma"]
+__all__ = ["MICController", "StepRecord", "clip_rms", "control_sigma"]
+
+
+def clip_rms(u: torch.Tensor, limit: float) -> torch.Tensor:
+    """Scale each u[n, k] (noise units, (N, K, *event)) down so that its RMS over the event is at most
+    ``limit`` (``MICConfig.objective_clip``): a control at most the size of one noise draw per unit of
+    ``limit``. Controls within the bound are returned unchanged."""
+    rms = u.flatten(2).norm(dim=-1) / math.sqrt(max(u[0, 0].numel(), 1)) if u.numel() else u.new_zeros(0)
+    factor = torch.clamp(limit / rms.clamp_min(1e-30), max=1.0)
+    return u * factor.reshape(*factor.shape, *([1] * (u.ndim - 2)))
 
 
 def control_sigma(state: StepState) -> float:
@@ -287,6 +296,8 @@ class MICController:
         objectives = [self.constraints[k] for k in self.obj_idx]
         u_obj, _ = objective_controls(objectives, state.x_t, state.x0_hat, state.denoise, self.to_joints,
                                       lengths, sigma_c, cfg.objective_scale, cfg.grad_wrt, self.timer)
+        if self.obj_idx and cfg.objective_clip is not None:
+            u_obj = clip_rms(u_obj, cfg.objective_clip)
 
         # 3. criteria (Eq. 9)
         controls = torch.zeros((b, len(self.constraints), *state.x_t.shape[1:]), dtype=state.x_t.dtype,

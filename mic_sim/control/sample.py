@@ -13,6 +13,7 @@ from collections.abc import Callable, Sequence
 
 import torch
 
+from ..prior.numerics import flush_denormals
 from .config import MICConfig
 from .controller import MICController
 
@@ -32,6 +33,7 @@ def mic_sample(prior, prompts: Sequence[str], lengths: Sequence[int], seeds: Seq
     outside the controller: its denoiser calls and DDIM steps).
     """
     config = config or MICConfig()
+    flush_denormals()  # see mic_sim.prior.numerics
     constraints = list(constraints)
     prompts, lengths, seeds = list(prompts), [int(v) for v in lengths], [int(s) for s in seeds]
     if not (len(prompts) == len(lengths) == len(seeds)) or not prompts:
