@@ -281,12 +281,15 @@ def test_temporal_conv_zero_init_and_padding_independence(param):
         tiny_denoiser(temporal_conv=4)
 
 
-def test_flush_denormals_flushes_subnormal_floats():
-    """mic_sim.prior.numerics: subnormals (here 1e-40 in float32) become 0 after flush_denormals()."""
+def test_denormals_are_flushed_inside_the_block_and_restored_after():
+    """mic_sim.prior.numerics: subnormals (1e-40 in float32) become 0 inside ``denormals_flushed()``,
+    and the process state is restored on exit (hypothesis, for one, needs subnormals)."""
     import torch
 
-    from mic_sim.prior.numerics import flush_denormals
+    from mic_sim.prior.numerics import denormals_flushed
 
-    flush_denormals()
     x = torch.tensor([1e-40, 1.0], dtype=torch.float32)
-    assert (x * 1.0)[0].item() == 0.0 and (x * 1.0)[1].item() == 1.0
+    assert (x * 1.0)[0].item() != 0.0
+    with denormals_flushed():
+        assert (x * 1.0)[0].item() == 0.0 and (x * 1.0)[1].item() == 1.0
+    assert (x * 1.0)[0].item() != 0.0

@@ -24,7 +24,7 @@ import numpy as np
 import torch
 
 from ..control.gradient import Timer
-from ..prior.numerics import flush_denormals
+from ..prior.numerics import denormals_flushed
 from ..prior.sampler import DDIMScheduler, draw_noise, sample_loop
 
 __all__ = [
@@ -343,11 +343,11 @@ class Method(ABC):
     def generate(self, prior, prompts, lengths, constraints: Sequence, seeds) -> MethodOutput:
         """Run the method on one batch; timings['total'] covers everything."""
         prompts, lengths, seeds = normalize_batch(prompts, lengths, seeds)
-        flush_denormals()  # see mic_sim.prior.numerics: a 20x slower backward otherwise
         timer = Timer()
         timed = [TimedConstraint(_unwrap(c), timer) for c in constraints]
         t0 = time.perf_counter()
-        feats, info = self._generate(prior, prompts, lengths, timed, seeds, timer)
+        with denormals_flushed():  # see mic_sim.prior.numerics: a 20x slower backward otherwise
+            feats, info = self._generate(prior, prompts, lengths, timed, seeds, timer)
         joints = to_numpy_joints(prior, feats, timer)
         total = time.perf_counter() - t0
         timings = {"total": total}

@@ -13,7 +13,7 @@ from collections.abc import Callable, Sequence
 
 import torch
 
-from ..prior.numerics import flush_denormals
+from ..prior.numerics import denormals_flushed
 from .config import MICConfig
 from .controller import MICController
 
@@ -33,7 +33,6 @@ def mic_sample(prior, prompts: Sequence[str], lengths: Sequence[int], seeds: Seq
     outside the controller: its denoiser calls and DDIM steps).
     """
     config = config or MICConfig()
-    flush_denormals()  # see mic_sim.prior.numerics
     constraints = list(constraints)
     prompts, lengths, seeds = list(prompts), [int(v) for v in lengths], [int(s) for s in seeds]
     if not (len(prompts) == len(lengths) == len(seeds)) or not prompts:
@@ -43,6 +42,19 @@ def mic_sample(prior, prompts: Sequence[str], lengths: Sequence[int], seeds: Seq
     eta = config.eta if has_criterion else config.eta_objective_only
     controller = MICController(constraints, prior.to_joints, config, generator)
     t0 = time.perf_counter()
+    with denormals_flushed():  # see mic_sim.prior.numerics
+        x, t_warm = _run(prior, prompts, lengths, seeds, constraints, config, eta, controller,
+                         init_noise_fn, t0)
+    total = time.perf_counter() - t0
+    diag = controller.diagnostics()
+    diag["eta"], diag["warm_start"] = eta, init_noise_fn is not None
+    times = diag["times"]
+    times["warm_start"], times["total"] = t_warm, total
+    times["chain"] = total - t_warm - times.get("step", 0.0)
+    return x, diag
+
+
+def _run(prior, prompts, lengths, seeds, constraints, config, eta, controller, init_noise_fn, t0):
     init = None
     if init_noise_fn is not None:
         init = init_noise_fn(prompts, lengths, seeds)
@@ -55,10 +67,4 @@ def mic_sample(prior, prompts: Sequence[str], lengths: Sequence[int], seeds: Seq
     with torch.no_grad():  # the controller enables autograd locally for Eq. 10
         x = prior.sample(prompts, lengths, seeds, steps=config.steps, eta=eta, guidance=config.guidance,
                          controller=controller if constraints else None, init_noise=init)
-    total = time.perf_counter() - t0
-    diag = controller.diagnostics()
-    diag["eta"], diag["warm_start"] = eta, init_noise_fn is not None
-    times = diag["times"]
-    times["warm_start"], times["total"] = t_warm, total
-    times["chain"] = total - t_warm - times.get("step", 0.0)
-    return x, diag
+    return x, t_warm
