@@ -162,6 +162,13 @@ EXTRA_TABLES: dict[str, TableSpec] = {
         "Every comparison row on HSI-3 (not a paper table; paper values from Table 1 where it has the row)",
         tuple(("HSI-3", m) for m in METHOD_LABELS),
     ),
+    # issue #6's measurement: MIC (with the simulation criterion) against unconstrained sampling,
+    # meant for --samples 32
+    "mic_vs_mdm": TableSpec(
+        "mic_vs_mdm",
+        "MIC against unconstrained sampling on HSI-2 and HSI-3 (not a paper table)",
+        (("HSI-2", "mdm"), ("HSI-2", "mic"), ("HSI-3", "mdm"), ("HSI-3", "mic")),
+    ),
 }
 ALL_TABLES: dict[str, TableSpec] = {**TABLES, **EXTRA_TABLES}
 
