@@ -41,6 +41,10 @@ def register(subparsers) -> None:
         default="v",
         help="x0: MDM's plain x0 MSE; v: x0 MSE / (1 - alpha_bar_t) (default, for --parameterization skip)",
     )
+    t.add_argument("--foot-contact-weight", type=float, default=0.0,
+                   help="weight of MDM's foot-contact loss on decoded joints, per (m/s)^2 (default 0)")
+    t.add_argument("--velocity-weight", type=float, default=0.0,
+                   help="weight of MDM's joint-velocity loss on decoded joints, per (m/s)^2 (default 0)")
     t.add_argument("--init-from", default=None, help="warm start from another run's last.pt (weights only)")
     t.add_argument("--warmup", type=int, default=None, help="LR warm-up steps (default 200)")
     t.add_argument("--text-encoder", default="minilm", help="'minilm' or 'hash-<dim>'")
@@ -127,6 +131,8 @@ def _train(args: argparse.Namespace) -> int:
         if args.ckpt_every is not None:
             cfg.ckpt_every = args.ckpt_every
         cfg.loss_weighting = args.loss_weighting
+        cfg.foot_contact_weight = args.foot_contact_weight
+        cfg.velocity_weight = args.velocity_weight
         if args.warmup is not None:
             cfg.warmup = args.warmup
     enc = make_text_encoder(cfg.text_encoder, cache_path=out / "text_cache.pt")

@@ -116,13 +116,17 @@ class GaussianDiffusion:
         t: torch.Tensor,
         noise: torch.Tensor,
         weighting: str = "x0",
+        extra: Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor] | None = None,
     ) -> torch.Tensor:
         """Masked MSE on x0 over the valid frames, normalised by (#valid frames × D) (MDM `masked_l2`).
 
         ``weighting="v"`` multiplies sample b's loss by 1 / (1 − ᾱ_t) (= SNR + 1): for the "skip"
         parameterisation this is the v-prediction loss, which trains the correction head uniformly
         over t (the unweighted x0 loss gives the low-noise steps almost no signal, leaving residual
-        noise = jitter in the samples). Returns the per-sample loss (B,); the caller averages.
+        noise = jitter in the samples). ``extra(x̂0, x0, mask) -> (B,)`` is added after the weighting,
+        unweighted as MDM adds its geometric losses (the 1 / (1 − ᾱ_t) factor reaches 2.5e4 at t = 0
+        and would let those terms swamp the low-noise steps); this class knows nothing of them.
+        Returns the per-sample loss (B,); the caller averages.
         """
         x_t = self.q_sample(x0, t, noise)
         pred = model_fn(x_t, t)
@@ -133,4 +137,6 @@ class GaussianDiffusion:
             loss = loss / (1.0 - self._ab(t, loss))
         elif weighting != "x0":
             raise ValueError(f"weighting must be 'x0' or 'v', got {weighting!r}")
+        if extra is not None:
+            loss = loss + extra(pred, x0, mask)
         return loss

@@ -22,6 +22,7 @@ import torch
 
 from .denoiser import Denoiser, DenoiserConfig
 from .diffusion import GaussianDiffusion
+from .geometric import GeometricLoss
 from .model import MotionPrior
 from .text import MiniLMTextEncoder, TextEncoder, get_text_encoder
 
@@ -48,6 +49,8 @@ class TrainConfig:
     text_encoder: str = "minilm"
     bf16: bool = False
     loss_weighting: str = "x0"  # "x0" (MDM) or "v" (x0 MSE / (1 - ab_t); see GaussianDiffusion.training_loss)
+    foot_contact_weight: float = 0.0  # MDM's L_foot on decoded joints, (m/s)^2 (prior/geometric.py)
+    velocity_weight: float = 0.0  # MDM's L_vel on decoded joints, (m/s)^2
     model: dict = field(default_factory=lambda: DenoiserConfig().to_dict())
 
     @classmethod
@@ -197,6 +200,11 @@ class Trainer:
         for p in self.ema.parameters():
             p.requires_grad_(False)
         self.opt = torch.optim.AdamW(self.model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+        self.geometric = None
+        if cfg.foot_contact_weight > 0 or cfg.velocity_weight > 0:
+            if stats is None:
+                raise ValueError("geometric losses need the feature stats (mean/std) to decode joints")
+            self.geometric = GeometricLoss(stats.mean, stats.std, cfg.foot_contact_weight, cfg.velocity_weight)
         self.step = 0
         self.rows: list[dict] = []
         self.elapsed = 0.0
@@ -224,6 +232,7 @@ class Trainer:
                     t,
                     noise,
                     cfg.loss_weighting,
+                    extra=self.geometric,
                 ).mean()
             self.opt.zero_grad(set_to_none=True)
             loss.backward()
