@@ -47,7 +47,9 @@ def test_velocity_term_matches_a_direct_joint_velocity_error():
     assert vel.item() == pytest.approx(expected, rel=1e-4)
     # the perturbation is a pure displacement of that joint by d (the heading rotation keeps its norm)
     moved = (decode(pred) - decode(f)).norm(dim=-1)[0]
-    assert moved[t, j].item() == pytest.approx(d, rel=1e-4) and moved.sum().item() == pytest.approx(d, rel=1e-4)
+    assert moved[t, j].item() == pytest.approx(d, rel=1e-4) and moved.sum().item() == pytest.approx(
+        d, rel=1e-4
+    )
 
 
 def test_foot_term_counts_only_contact_transitions_and_padding_is_ignored():

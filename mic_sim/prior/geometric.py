@@ -6,8 +6,10 @@ MDM (Tevet et al. 2023, §3) adds to the x0 loss
 on joint positions. Our L_foot compares with the ground truth's foot velocity on the contact frames
 (‖Δx̂0 − Δx0‖² · f_t): HumanML3D's contact label is loose (|ΔP|² < 0.002 m², i.e. up to 0.9 m/s), so
 MDM's form has an irreducible part (0.018 m²/s² on our validation clips) that would pull moving feet
-to a stop; on truly planted feet (real toes move 0.007 m/s) both forms agree. Our first prior trained on the x0 loss alone glided its feet (skating 8.6× the
-real test motions, median toe speed 0.64 m/s where real planted toes move 0.007 m/s): in the
+to a stop; on truly planted feet (real toes move 0.007 m/s) both forms agree.
+
+Why: our first prior, trained on the x0 loss alone, glided its feet (skating 8.6× the real test
+motions; median toe speed 0.64 m/s on frames with the toes below 5 cm): in the
 normalised 263-d space a planted foot is a small part of the error, and the world foot velocity is
 the sum of the root velocity and the ric change, which the x0 loss does not couple. These terms
 measure exactly that sum, in m/s, so their weights read in physical units.
@@ -38,15 +40,23 @@ class GeometricLoss(torch.nn.Module):
         self.register_buffer("mean", torch.as_tensor(mean, dtype=torch.float32).reshape(-1))
         self.register_buffer("std", torch.as_tensor(std, dtype=torch.float32).reshape(-1))
         if self.mean.shape[0] != 263 or self.std.shape[0] != 263:
-            raise ValueError(f"feature stats must have 263 entries, got {self.mean.shape[0]}/{self.std.shape[0]}")
+            raise ValueError(
+                f"feature stats must have 263 entries, got {self.mean.shape[0]}/{self.std.shape[0]}"
+            )
         if foot_weight < 0 or velocity_weight < 0:
             raise ValueError("geometric loss weights must be >= 0")
-        self.foot_weight, self.velocity_weight, self.fps = float(foot_weight), float(velocity_weight), float(fps)
+        self.foot_weight, self.velocity_weight, self.fps = (
+            float(foot_weight),
+            float(velocity_weight),
+            float(fps),
+        )
 
     def terms(self, pred: torch.Tensor, x0: torch.Tensor, mask: torch.Tensor) -> dict[str, torch.Tensor]:
         """Per-sample ``{"foot": (B,), "velocity": (B,)}`` before weighting."""
         if pred.shape != x0.shape or pred.ndim != 3:
-            raise ValueError(f"pred and x0 must both be (B, F, 263), got {tuple(pred.shape)} / {tuple(x0.shape)}")
+            raise ValueError(
+                f"pred and x0 must both be (B, F, 263), got {tuple(pred.shape)} / {tuple(x0.shape)}"
+            )
         f_pred = pred.float() * self.std + self.mean
         f_gt = x0.float() * self.std + self.mean
         v_pred = torch.diff(decode(f_pred), dim=1) * self.fps  # (B, F-1, 22, 3) m/s

@@ -204,7 +204,9 @@ class Trainer:
         if cfg.foot_contact_weight > 0 or cfg.velocity_weight > 0:
             if stats is None:
                 raise ValueError("geometric losses need the feature stats (mean/std) to decode joints")
-            self.geometric = GeometricLoss(stats.mean, stats.std, cfg.foot_contact_weight, cfg.velocity_weight)
+            self.geometric = GeometricLoss(
+                stats.mean, stats.std, cfg.foot_contact_weight, cfg.velocity_weight
+            )
         self.step = 0
         self.rows: list[dict] = []
         self.elapsed = 0.0
