@@ -78,3 +78,14 @@ def test_placed_pieces_share_one_model_and_match_per_placement_models(walk, monk
     for a, b in zip(shared, separate):
         assert a.reason == b.reason
         assert a.score == pytest.approx(b.score, rel=1e-6, abs=1e-9)
+
+
+def test_object_support_holds_the_object_but_is_no_obstacle(walk):
+    """The support column stands in the walking path (as HOI-1's p0 does, above the start's toes):
+    the body walks through it, while the object, out of reach above the head, stays on it."""
+    obj = CarriedObject(p0=(0.0, 1.95, 1.0), p1=(0.0, 1.95, 3.0))
+    res = SimulationCheck(scene=Scene((obj,)), calibration=OPEN)(walk[None])[0]
+    assert res.reason == "not-delivered", res.reason
+    assert not any(k.startswith("penetration:object") for k in res.diagnostics)
+    assert res.tracked_joints[-1, 0, 2] > 1.5  # not stopped by the column at z = 1
+    np.testing.assert_allclose(res.diagnostics["object_pos"][-1], obj.p0, atol=0.02)  # still supported

@@ -397,7 +397,7 @@ class SimulationCheck:
 
         batch = mujoco.batch.Batch(m, n, nthread=self.nthread)
         batch.reset()
-        qpos0 = np.stack([assemble_qpos(r, hm.hinge_qpos, m.nq)[0] for r in rets])
+        qpos0 = np.stack([assemble_qpos(r, hm.hinge_qpos, m.nq, m.qpos0)[0] for r in rets])
         # Start no deeper than the floor: an initial penetration would explode the soft contacts.
         for b, r in enumerate(rets):
             low = geometric_terms(r.head(1), cal, fps)["per_frame"]["lowest_point"][0]
@@ -484,7 +484,7 @@ class SimulationCheck:
         for b, (r, L) in enumerate(zip(rets, Ls)):
             for bid, j in zip(bids, BODY_JOINTS[1:]):
                 mi.body_pos[bid] = r.offsets[j]
-            qpos = assemble_qpos(r, hm.hinge_qpos, m.nq)
+            qpos = assemble_qpos(r, hm.hinge_qpos, m.nq, m.qpos0)
             qvel = np.zeros((L, m.nv))
             qvel[:, 0:3] = rvel[b, :L]
             qvel[:, 3:6] = np.einsum("tji,tj->ti", r.rotations[:, 0], romg[b, :L])

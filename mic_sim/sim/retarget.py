@@ -289,9 +289,17 @@ def retarget_many(motions: list, joint_range: np.ndarray, shapes: list | None = 
     return out
 
 
-def assemble_qpos(ret: Retargeted, hinge_qpos: np.ndarray, nq: int) -> np.ndarray:
-    """qpos ``(T, nq)`` of a retargeted motion for a model with hinge addresses ``hinge_qpos (16,3)``."""
+def assemble_qpos(
+    ret: Retargeted, hinge_qpos: np.ndarray, nq: int, base: np.ndarray | None = None
+) -> np.ndarray:
+    """qpos ``(T, nq)`` of a retargeted motion for a model with hinge addresses ``hinge_qpos (16,3)``.
+
+    ``base`` (the model's ``qpos0``) fills the entries that are not the humanoid's, e.g. a scene
+    object's free joint; without it they are zero, which would put such an object at the origin
+    with an invalid (zero) quaternion."""
     q = np.zeros((ret.root_pos.shape[0], nq))
+    if base is not None:
+        q[:] = np.asarray(base, dtype=np.float64).reshape(1, nq)
     q[:, 0:3], q[:, 3:7] = ret.root_pos, ret.root_quat
     q[:, hinge_qpos.ravel()] = ret.angles.reshape(len(q), -1)
     return q

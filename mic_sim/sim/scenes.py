@@ -163,6 +163,12 @@ class CarriedObject:
     A weld between the left forearm and the object switches on (an EQ_ACTIVE control) at the first
     frame at which the reference left hand is within ``reach`` of the object (frame 0 included), and
     stays on. Not delivered = reason "not-delivered".
+
+    The support under the object (a column from the floor to p0) collides with the object only, not
+    with the humanoid (collision bit 4). HOI-1 specifies no furniture, only p0 and p1, and its p0
+    lies 20 cm in front of where every motion starts, above the toes: a solid column there failed
+    every HOI-1 motion of every method, unconstrained included, with a foot in the column. The
+    support's job is to hold the object at p0 until it is grasped, not to be an obstacle.
     """
 
     p0: tuple[float, float, float] = (0.3, 0.9, 0.5)
@@ -187,14 +193,12 @@ class CarriedObject:
         g.type = mujoco.mjtGeom.mjGEOM_BOX
         g.size = np.full(3, self.half_size)
         g.mass = self.mass
-        g.contype, g.conaffinity = 3, 3  # rests on the support and floor, touches the humanoid
+        g.contype, g.conaffinity = 7, 7  # rests on the support (bit 4) and floor, touches the humanoid
         g.rgba = np.array([0.9, 0.8, 0.1, 1.0])
         site = body.add_site()
         site.name = f"s_{self.name}"
-        names = ()
         top = p0[2] - self.half_size
         if top > 0.01:
-            # A static body of its own, so that the carrying arm may touch it (excluded below).
             sup = spec.worldbody.add_body()
             sup.name = f"{self.name}_support_body"
             g = sup.add_geom()
@@ -202,14 +206,11 @@ class CarriedObject:
             g.type = mujoco.mjtGeom.mjGEOM_BOX
             g.pos = np.array([p0[0], p0[1], top / 2])
             g.size = np.array([0.08, 0.08, top / 2])
-            g.contype, g.conaffinity = 1, 2
-            g.rgba = np.array([0.5, 0.4, 0.3, 1.0])
-            add_contact_sensor(spec, f"{self.name}_support", f"contact_{self.name}_support")
-            names = (f"{self.name}_support",)
+            g.contype, g.conaffinity = 4, 4  # the object only (see the class docstring)
+            g.rgba = np.array([0.5, 0.4, 0.3, 0.3])
         for hand_body in ("left_elbow", "left_shoulder"):
-            for other in (self.name,) + ((f"{self.name}_support_body",) if names else ()):
-                ex = spec.add_exclude()
-                ex.bodyname1, ex.bodyname2 = hand_body, other
+            ex = spec.add_exclude()
+            ex.bodyname1, ex.bodyname2 = hand_body, self.name
         eq = spec.add_equality()
         eq.name = f"weld_{self.name}"
         eq.type = mujoco.mjtEq.mjEQ_WELD
@@ -228,7 +229,7 @@ class CarriedObject:
         s.type = mujoco.mjtSensor.mjSENS_FRAMEPOS
         s.objtype = mujoco.mjtObj.mjOBJ_SITE
         s.objname = f"s_{self.name}"
-        return names
+        return ()
 
 
 @dataclass(frozen=True)
