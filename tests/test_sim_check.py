@@ -73,3 +73,17 @@ def test_deterministic(check, natural):
 def test_sunk_motion_penetrates(check, natural):
     res = check(corrupt(natural, "sunk", np.random.default_rng(0))[None])[0]
     assert res.reason == "penetration"
+
+
+def test_moving_average_equals_edge_padded_convolution():
+    """The one-call moving average behind penetration/skating/balance equals the per-column
+    convolution it replaced, for odd and even windows and series shorter than the window."""
+    from mic_sim.sim.check import moving_average
+
+    rng = np.random.default_rng(0)
+    for T in (1, 2, 3, 4, 7):
+        x = rng.normal(size=(T, 3, 2))
+        for size in range(1, min(5, T) + 1):
+            pad = np.pad(x, ((size // 2, size - 1 - size // 2), (0, 0), (0, 0)), mode="edge")
+            want = np.apply_along_axis(lambda v, k=size: np.convolve(v, np.ones(k) / k, mode="valid"), 0, pad)
+            np.testing.assert_allclose(moving_average(x, size), want, atol=1e-12)

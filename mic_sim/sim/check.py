@@ -33,6 +33,7 @@ from pathlib import Path
 import mujoco
 import mujoco.batch
 import numpy as np
+from scipy.ndimage import uniform_filter1d
 
 from mic_sim.motion import skeleton as sk
 from mic_sim.sim.frames import to_motion
@@ -153,32 +154,51 @@ _COM_W = np.array([MASS_FRACTION[n] for _, n in _SEGMENTS])
 _COM_W = _COM_W / _COM_W.sum()
 
 
+def moving_average(x: np.ndarray, size: int) -> np.ndarray:
+    """Moving average over axis 0 with edge padding: out[t] = mean(x[t - size//2 : t - size//2 + size]).
+
+    One C call (``uniform_filter1d``, mode "nearest") instead of a Python loop over the columns;
+    equal to ``np.convolve(np.pad(v, (size//2, size-1-size//2), "edge"), ones/size, "valid")``."""
+    if size <= 1:
+        return np.asarray(x, dtype=np.float64).copy()
+    return uniform_filter1d(np.asarray(x, dtype=np.float64), size, axis=0, mode="nearest")
+
+
+_OTHER_JOINTS = [j for j in range(sk.NUM_JOINTS) if j not in (7, 8, 10, 11)]
+
+
+def _feet_and_points(ret: Retargeted):
+    """Sole corners ``(T,2,4,3)`` and the heights ``(T,K)`` of every body point (soles; the other
+    joints less 5 cm of limb radius)."""
+    P, R = ret.positions, ret.rotations
+    soles = sole_corners(ret.offsets, ret.sole_depth)
+    feet = np.einsum("tkij,kcj->tkci", R[:, [7, 8]], soles) + P[:, [7, 8], None]  # (T,2,4,3)
+    pts = np.concatenate([feet[..., 2].reshape(len(P), -1), P[:, _OTHER_JOINTS, 2] - 0.05], axis=1)
+    return feet, pts
+
+
+def first_frame_lowest_point(ret: Retargeted) -> float:
+    """Height of the lowest body point at frame 0 (unsmoothed), for the start pose."""
+    return float(_feet_and_points(ret.head(1))[1].min())
+
+
 def geometric_terms(ret: Retargeted, cal: Calibration, fps: float = sk.FPS) -> dict:
     """PhysDiff-style penetration / floating / skating of a retargeted reference (MuJoCo coords).
 
     Heights use the box soles of the feet and the other joints less 5 cm (limb radius)."""
-    P, R = ret.positions, ret.rotations
-    soles = sole_corners(ret.offsets, ret.sole_depth)
-    feet = np.einsum("tkij,kcj->tkci", R[:, [7, 8]], soles) + P[:, [7, 8], None]  # (T,2,4,3)
+    P = ret.positions
+    feet, pts = _feet_and_points(ret)
     sole_z = feet[..., 2].min(axis=2)  # (T, 2)
-    others = [j for j in range(sk.NUM_JOINTS) if j not in (7, 8, 10, 11)]
     # Heights of every point are smoothed over 5 frames before the minimum is taken: the minimum of
     # many noisy points is biased low, which would read a jittery motion as a penetrating one.
-    pts = np.concatenate([feet[..., 2].reshape(len(P), -1), P[:, others, 2] - 0.05], axis=1)
-    kw = min(5, len(P))
-    ppad = np.pad(pts, ((kw // 2, kw - 1 - kw // 2), (0, 0)), mode="edge")
-    pts = np.apply_along_axis(lambda v: np.convolve(v, np.ones(kw) / kw, mode="valid"), 0, ppad)
-    low = pts.min(axis=1)
+    low = moving_average(pts, min(5, len(P))).min(axis=1)
     depth = np.clip(-low, 0.0, None)
     height = np.clip(low, 0.0, None)
     # Skating: speed of each foot's centre (ankle-toe midpoint) while its sole is near the floor,
     # on 3-frame moving averages so that jitter reads less as sliding.
     centre = 0.5 * (P[:, [7, 8], :2] + P[:, [10, 11], :2])  # (T, 2, 2)
     T = len(P)
-    w = min(3, T)
-    kernel = np.ones(w) / w
-    pad = np.pad(centre, ((w // 2, w - 1 - w // 2), (0, 0), (0, 0)), mode="edge")
-    smooth = np.apply_along_axis(lambda v: np.convolve(v, kernel, mode="valid"), 0, pad)
+    smooth = moving_average(centre, min(3, T))
     vel = np.gradient(smooth, 1.0 / fps, axis=0) if T > 1 else np.zeros_like(smooth)
     speed = np.linalg.norm(vel, axis=-1)  # (T, 2)
     # Per frame, the slowest of the feet near the floor: in natural motion one foot is planted
@@ -192,9 +212,7 @@ def geometric_terms(ret: Retargeted, cal: Calibration, fps: float = sk.FPS) -> d
     # the reference's centre of mass must lie in the support area of the feet on the floor; outside,
     # only an external torque m g d could hold the body (a lean, an impossible stance).
     com = np.einsum("j,tjd->td", _COM_W, 0.5 * (P[:, _COM_A] + P[:, _COM_B]))
-    ks = min(5, T)
-    cpad = np.pad(com, ((ks // 2, ks - 1 - ks // 2), (0, 0)), mode="edge")
-    com_s = np.apply_along_axis(lambda v: np.convolve(v, np.ones(ks) / ks, mode="valid"), 0, cpad)
+    com_s = moving_average(com, min(5, T))
     if T > 2:
         acc = np.gradient(np.gradient(com_s, 1.0 / fps, axis=0), 1.0 / fps, axis=0)
     else:
@@ -319,7 +337,7 @@ class SimulationCheck:
     # -- the batched rollout ----------------------------------------------------------------------
     def _run_group(self, hm: HumanoidModel, pieces: tuple, members: list):
         m = hm.model
-        cal, fps, k = self.calibration, self.fps, self.substeps
+        fps, k = self.fps, self.substeps
         n = len(members)
         rets = retarget_many([x for _, x, _ in members], hm.joint_range)
         Ls = [len(x) for _, x, _ in members]
@@ -400,8 +418,7 @@ class SimulationCheck:
         qpos0 = np.stack([assemble_qpos(r, hm.hinge_qpos, m.nq, m.qpos0)[0] for r in rets])
         # Start no deeper than the floor: an initial penetration would explode the soft contacts.
         for b, r in enumerate(rets):
-            low = geometric_terms(r.head(1), cal, fps)["per_frame"]["lowest_point"][0]
-            qpos0[b, 2] += max(0.0, -low)
+            qpos0[b, 2] += max(0.0, -first_frame_lowest_point(r))
         qvel0 = np.zeros((n, m.nv))
         qvel0[:, 0:3] = rvel[:, 0]
         R0 = np.stack([r.rotations[0, 0] for r in rets])
