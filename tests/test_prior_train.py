@@ -224,3 +224,18 @@ def test_cli_train_resume_and_generate(tmp_path):
     assert res["motion"].shape == (2, 22, 3, 30) and res["num_samples"] == 1 and res["num_repetitions"] == 2
     assert res["text"] == ["a person walks"] * 2 and list(res["lengths"]) == [30, 30]
     assert (out / "sample00_rep01.png").exists()
+
+    # the geometric losses through the CLI, and the held-out evaluation with its simulation check
+    geo = [a if a != str(tmp_path / "ck") else str(tmp_path / "geo") for a in base]
+    assert main(geo + ["--steps", "2", "--foot-contact-weight", "1", "--velocity-weight", "0.5"]) == 0
+    saved = json.loads((tmp_path / "geo" / "train_config.json").read_text())["train_config"]
+    assert saved["foot_contact_weight"] == 1.0 and saved["velocity_weight"] == 0.5
+    from mic_sim.prior.evaluate import evaluate
+    from mic_sim.prior.model import load_prior
+
+    ev = evaluate(load_prior(tmp_path / "geo" / "prior.pt"), tmp_path / "data", n=2, steps=2,
+                  text_samples=1, speed_check=False)
+    for who in ("real", "generated"):
+        sim = ev["simulation"][who]
+        assert 0.0 <= sim["pass_rate"] <= 1.0 and sum(sim["reasons"].values()) == 2
+    assert np.isfinite(ev["skating_ratio_vs_real"])

@@ -6,6 +6,7 @@
   foot-skating ratio and max acceleration (BENCHMARK-REFERENCE §3.1-3.2, via ``mic_sim.metrics``)
   relative to the real test motions (decoded from their features, so both pass the same codec);
 * NaN check, root height, floor penetration, bone-length deviation from the canonical skeleton;
+* the simulation check's pass rate (empty scene) of the generated and the real motions;
 * text sensitivity: root speed of "run" vs "walk" prompts; wrist vs head height for "raise both hands";
 * sampling wall time for 16 motions x 196 frames x 50 DDIM steps.
 """
@@ -63,6 +64,20 @@ def motion_stats(joints: np.ndarray, lengths: np.ndarray) -> dict:
     }
 
 
+def _sim_summary(joints: np.ndarray, lengths: np.ndarray) -> dict:
+    """Pass rate and reasons of the simulation check in the empty scene (floor only)."""
+    from collections import Counter
+
+    from mic_sim.sim import SimulationCheck
+
+    results = SimulationCheck()(joints, lengths)
+    reasons = Counter(r.reason for r in results)
+    return {
+        "pass_rate": float(np.mean([r.passed for r in results])),
+        "reasons": dict(sorted(reasons.items(), key=lambda kv: -kv[1])),
+    }
+
+
 def _sample_joints(prior: MotionPrior, prompts, lengths, seeds, steps, batch=16):
     out, t0 = [], time.time()
     frames = max(lengths)
@@ -88,6 +103,7 @@ def evaluate(
     out_dir=None,
     text_samples: int = 16,
     speed_check: bool = True,
+    simulate: bool = True,
 ) -> dict:
     from mic_sim.motion.features import decode
 
@@ -108,6 +124,8 @@ def evaluate(
     res: dict = {"n": len(clips), "steps": steps, "guidance": 2.5, "sampling_wall_s": round(wall, 1)}
     res["real"] = {**_metrics(real, lengths), **motion_stats(real, lengths)}
     res["generated"] = {**_metrics(gen, lengths), **motion_stats(gen, lengths)}
+    if simulate:
+        res["simulation"] = {"real": _sim_summary(real, lengths), "generated": _sim_summary(gen, lengths)}
     g, r = res["generated"], res["real"]
     res["skating_ratio_vs_real"] = g["skating_ratio"] / max(r["skating_ratio"], 1e-6)
     res["max_acc_vs_real"] = g["max_acc"] / max(r["max_acc"], 1e-9)
@@ -156,6 +174,7 @@ def evaluate(
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         (out / "eval.json").write_text(json.dumps(res, indent=2))
+        (out / "README.md").write_text(markdown(res, prior_info=getattr(prior, "info", None)))
         from .plotting import plot_motion
 
         for name, arr, text in [
@@ -170,6 +189,61 @@ def evaluate(
     return res
 
 
+def markdown(res: dict, prior_info: dict | None = None) -> str:
+    """The evaluation as a short report (written next to eval.json)."""
+    g, r = res["generated"], res["real"]
+    lines = [
+        "# Prior evaluation on the held-out test split",
+        "",
+        f"{res['n']} test captions at their clips' lengths, DDIM {res['steps']}, CFG {res['guidance']}; "
+        "regenerate with `python -m mic_sim.prior.evaluate --data DATA_DIR --out reports/prior_eval`.",
+        "",
+        "| | real test | generated | ratio | target |",
+        "|---|---|---|---|---|",
+        f"| foot-skating ratio | {r['skating_ratio']:.3f} | {g['skating_ratio']:.3f} | "
+        f"{res['skating_ratio_vs_real']:.2f}x | <= 1.5x |",
+        f"| max acceleration (m/frame^2) | {r['max_acc']:.3f} | {g['max_acc']:.3f} | "
+        f"{res['max_acc_vs_real']:.2f}x | <= 1.5x |",
+        f"| root height mean (m) | {r['root_height_mean']:.3f} | {g['root_height_mean']:.3f} | | |",
+        f"| frames with lowest joint < -5 cm | {r['frames_below_floor_5cm']:.1%} | "
+        f"{g['frames_below_floor_5cm']:.1%} | | |",
+        f"| bone length rel. deviation mean / p95 | {r['bone_rel_dev_mean']:.1%} / "
+        f"{r['bone_rel_dev_p95']:.1%} | "
+        f"{g['bone_rel_dev_mean']:.1%} / {g['bone_rel_dev_p95']:.1%} | | |",
+    ]
+    sim = res.get("simulation")
+    if sim:
+        lines.append(
+            f"| simulation check pass rate (empty scene) | {sim['real']['pass_rate']:.3f} | "
+            f"{sim['generated']['pass_rate']:.3f} | | |"
+        )
+    t = res["text"]
+    lines += [
+        "",
+        f'Text: root speed "runs" {t["run_root_speed"]:.2f} m/s vs "walks" {t["walk_root_speed"]:.2f} m/s '
+        f'({t["run_over_walk"]:.2f}x, target > 1.5x); "raises both hands": both wrists above the head in '
+        f"{t['raise_hands_fraction_above_head']:.1%} of samples.",
+    ]
+    if sim:
+        lines += [
+            "",
+            f"Simulation reasons: real {sim['real']['reasons']}; generated {sim['generated']['reasons']}.",
+        ]
+    if "speed_16x196x50_s" in res:
+        lines += [
+            "",
+            f"Speed: 16 x 196 x 50 DDIM steps in {res['speed_16x196x50_s']} s ({res['threads']} threads).",
+        ]
+    lines += ["", "Checks: " + ", ".join(f"{k} {'ok' if v else 'FAILS'}" for k, v in res["checks"].items())]
+    if prior_info:
+        keep = {
+            k: prior_info[k] for k in ("step", "train_config", "final_train_loss_mean100") if k in prior_info
+        }
+        if keep:
+            lines += ["", f"Prior: `{json.dumps(keep, default=str)[:600]}`"]
+    return "\n".join(lines) + "\n"
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m mic_sim.prior.evaluate", description=__doc__.splitlines()[0])
     ap.add_argument("--data", required=True)
@@ -180,6 +254,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--no-speed", action="store_true")
+    ap.add_argument("--no-sim", action="store_true", help="skip the simulation check")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     res = evaluate(
@@ -190,6 +265,7 @@ def main(argv=None) -> int:
         args.seed,
         args.out,
         speed_check=not args.no_speed,
+        simulate=not args.no_sim,
     )
     print(json.dumps(res, indent=2))
     return 0
