@@ -299,3 +299,23 @@ def test_ctrl_c_stops_quickly_and_keeps_finished_cells(tmp_path):
     assert "interrupted:" in out and "rerun the same command to resume" in err
     stored = len(list(cells_dir.glob("*.json")))
     assert 4 <= stored < 40 and f"{stored}/40 cells stored" in out
+
+
+def test_the_prior_checkpoint_content_enters_the_cell_hash(tmp_path, monkeypatch):
+    """Retraining the shipped prior (or pointing $MIC_SIM_PRIOR elsewhere) must recompute cells."""
+    from mic_sim.bench.grid import BenchConfig, stable_hash
+
+    a, b = tmp_path / "a.pt", tmp_path / "b.pt"
+    a.write_bytes(b"weights one")
+    b.write_bytes(b"weights two")
+    cfg = BenchConfig(protocol="cpu")
+    monkeypatch.setenv("MIC_SIM_PRIOR", str(a))
+    h_a = stable_hash(cfg.cell_config("HSI-2", "mdm"))
+    assert stable_hash(cfg.cell_config("HSI-2", "mdm")) == h_a  # stable
+    monkeypatch.setenv("MIC_SIM_PRIOR", str(b))
+    assert stable_hash(cfg.cell_config("HSI-2", "mdm")) != h_a
+    b.write_bytes(b"weights one")  # same content again: same hash
+    assert stable_hash(cfg.cell_config("HSI-2", "mdm")) == h_a
+    explicit = BenchConfig(protocol="cpu", prior=str(a))
+    same = cfg.cell_config("HSI-2", "mdm")["prior_sha256"]
+    assert explicit.cell_config("HSI-2", "mdm")["prior_sha256"] == same

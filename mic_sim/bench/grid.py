@@ -11,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import json
 from dataclasses import asdict, dataclass, field
+from functools import lru_cache
 from typing import Any
 
 # Canonical task ids (the paper's names) and method ids (stable, file-name safe) with the labels the
@@ -179,6 +180,35 @@ def stable_hash(obj: Any, n: int = 12) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:n]
 
 
+def prior_fingerprint(prior: str) -> str:
+    """SHA-256 (16 hex) of the prior checkpoint a cell runs with: "shipped" resolves like
+    ``load_prior`` does ($MIC_SIM_PRIOR, else the shipped file). It enters every cell's hash, so a
+    retrained or swapped prior recomputes the cells instead of silently reusing old ones."""
+    import os
+    from pathlib import Path
+
+    if prior in ("shipped", "", None):
+        from ..prior.model import default_checkpoint_path
+
+        path = Path(default_checkpoint_path())
+    else:
+        path = Path(prior)
+    try:
+        st = path.stat()
+    except OSError:
+        return f"unavailable:{path}"
+    return _file_sha(str(path.resolve()), st.st_size, st.st_mtime_ns, os.environ.get("MIC_SIM_PRIOR", ""))
+
+
+@lru_cache(maxsize=32)
+def _file_sha(path: str, size: int, mtime_ns: int, _env: str) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()[:16]
+
+
 def sample_seed(base_seed: int, task: str, sample: int) -> int:
     """The seed of sample ``sample`` of ``task``: the same for every method, independent of order."""
     digest = hashlib.sha256(f"{int(base_seed)}|{task}|{int(sample)}".encode()).digest()
@@ -275,6 +305,7 @@ class BenchConfig:
             "steps": self.n_steps(),
             "quick": bool(self.quick),
             "prior": self.prior,
+            "prior_sha256": prior_fingerprint(self.prior),
             "device": self.device,
             "method_config": self.method_config(method),
             "task_config": self.task_configs.get(task, {}),
