@@ -1,5 +1,7 @@
 """Denoiser (MDM structure), CFG, MotionPrior sampling, save/load, official-checkpoint loader."""
 
+import contextlib
+
 import numpy as np
 import pytest
 import torch
@@ -293,3 +295,40 @@ def test_denormals_are_flushed_inside_the_block_and_restored_after():
     with denormals_flushed():
         assert (x * 1.0)[0].item() == 0.0 and (x * 1.0)[1].item() == 1.0
     assert (x * 1.0)[0].item() != 0.0
+
+
+def test_inference_skips_the_fused_attention_path_and_leaves_the_global_flag_alone():
+    """The denoiser avoids PyTorch's fused masked-softmax path (slow on CPU) without changing the
+    process-wide setting, and its outputs equal the fused path's and the grad (training) path's."""
+    from mic_sim.prior import denoiser as D
+
+    den = tiny_denoiser()
+    x, t, e = inputs(b=3, f=12)
+    lengths = torch.tensor([12, 7, 3])
+    valid = (torch.arange(12)[None] < lengths[:, None])[..., None]
+    seen = []
+    layer_forward = torch.nn.TransformerEncoderLayer.forward
+
+    def spy(self, *a, **k):
+        seen.append(torch.backends.mha.get_fastpath_enabled())
+        return layer_forward(self, *a, **k)
+
+    for setting in (True, False):
+        torch.backends.mha.set_fastpath_enabled(setting)
+        try:
+            with pytest.MonkeyPatch.context() as mp:
+                mp.setattr(torch.nn.TransformerEncoderLayer, "forward", spy)
+                with torch.inference_mode():
+                    out = den(x, t, e, None, lengths)
+            assert torch.backends.mha.get_fastpath_enabled() is setting  # restored
+        finally:
+            torch.backends.mha.set_fastpath_enabled(True)
+        assert seen and not any(seen)
+        seen.clear()
+    with pytest.MonkeyPatch.context() as mp:  # the fused path itself, for the comparison
+        mp.setattr(D, "_mha_fastpath", lambda enabled: contextlib.nullcontext())  # global flag: on
+        with torch.inference_mode():
+            fused = den(x, t, e, None, lengths)
+    grad_out = den(x, t, e, None, lengths)  # grad mode: the standard path in any case
+    torch.testing.assert_close(out * valid, fused * valid, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(out * valid, grad_out.detach() * valid, atol=1e-5, rtol=1e-5)
