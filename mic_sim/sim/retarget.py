@@ -266,9 +266,12 @@ def retarget_many(motions: list, joint_range: np.ndarray, shapes: list | None = 
             if j in BEND_TWIST:
                 Rw[:, j] = _bend_twist(Rw[:, j], v, P[:, BEND_TWIST[j][0]] - P[:, c], BEND_TWIST[j][1])
     angles = np.zeros((T, len(HINGE_BODIES), 3))
-    for b, j in enumerate(HINGE_BODIES):
-        L = np.swapaxes(Rw[:, sk.PARENTS[j]], -1, -2) @ Rw[:, j]
-        angles[:, b] = Rotation.from_matrix(L).as_euler(AXIS_ORDER[j].upper())
+    hb = np.array(HINGE_BODIES)
+    local = np.swapaxes(Rw[:, [sk.PARENTS[j] for j in HINGE_BODIES]], -1, -2) @ Rw[:, hb]  # (T,16,3,3)
+    for order in sorted({AXIS_ORDER[j] for j in HINGE_BODIES}):  # one scipy call per axis order
+        cols = [b for b, j in enumerate(HINGE_BODIES) if AXIS_ORDER[j] == order]
+        eul = Rotation.from_matrix(local[:, cols].reshape(-1, 3, 3)).as_euler(order.upper())
+        angles[:, cols] = eul.reshape(T, len(cols), 3)
     quat = Rotation.from_matrix(Rw[:, 0]).as_quat()[:, [3, 0, 1, 2]]
     for s0, s1 in zip(bounds[:-1], bounds[1:]):
         a = np.unwrap(angles[s0:s1], axis=0)
