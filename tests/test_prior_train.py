@@ -234,7 +234,9 @@ def test_cli_train_resume_and_generate(tmp_path):
     from mic_sim.prior.model import load_prior
 
     ev = evaluate(load_prior(tmp_path / "geo" / "prior.pt"), tmp_path / "data", n=2, steps=2,
-                  text_samples=1, speed_check=False)
+                  text_samples=1, speed_check=False, out_dir=tmp_path / "ev")
+    report = (tmp_path / "ev" / "README.md").read_text()
+    assert "simulation check pass rate" in report and f"{ev['skating_ratio_vs_real']:.2f}x" in report
     for who in ("real", "generated"):
         sim = ev["simulation"][who]
         assert 0.0 <= sim["pass_rate"] <= 1.0 and sum(sim["reasons"].values()) == 2
