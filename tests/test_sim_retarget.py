@@ -65,3 +65,19 @@ def test_retarget_roundtrip_real_clips_within_mm():
         np.testing.assert_allclose(sim, r.positions, atol=1e-6)
     assert np.median(errs) < 0.003, errs
     assert max(errs) < 0.01, errs
+
+
+def test_intrinsic_euler_matches_scipy_and_recomposes():
+    """Closed-form Tait-Bryan angles equal scipy's intrinsic ``as_euler`` away from gimbal lock and
+    always recompose to the same matrix (every order the humanoid uses, and the other three)."""
+    from scipy.spatial.transform import Rotation
+
+    from mic_sim.sim.retarget import _euler_matrices, intrinsic_euler
+
+    R = Rotation.random(2000, random_state=0).as_matrix()
+    for order in ("xzy", "yxz", "xyz", "zyx", "yzx", "zxy"):
+        got = intrinsic_euler(R, order)
+        want = Rotation.from_matrix(R).as_euler(order.upper())
+        ok = np.abs(np.cos(want[:, 1])) > 1e-3
+        np.testing.assert_allclose(got[ok], want[ok], atol=1e-9)
+        np.testing.assert_allclose(_euler_matrices(order, got), R, atol=1e-9)

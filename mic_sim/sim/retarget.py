@@ -188,6 +188,22 @@ def _euler_matrices(order: str, angles: np.ndarray) -> np.ndarray:
     return out
 
 
+def intrinsic_euler(R: np.ndarray, order: str) -> np.ndarray:
+    """Angles ``(..., 3)`` with R = R_a1(t1) R_a2(t2) R_a3(t3) for a Tait-Bryan ``order`` such as "xzy"
+    (intrinsic, MuJoCo's hinge composition; scipy's uppercase ``as_euler``), in closed form.
+
+    For axes (i, j, k) and parity s (+1 when cyclic): t2 = asin(s R_ik), t1 = atan2(-s R_jk, R_kk),
+    t3 = atan2(-s R_ij, R_ii). Exact for rotation matrices; at |t2| = 90 deg (gimbal lock) it returns
+    one of the equivalent decompositions. Replaces scipy's ``from_matrix`` (which first re-orthogonalises
+    every matrix: the largest single cost of retargeting)."""
+    i, j, k = ("xyz".index(a) for a in order)
+    s = 1.0 if (j - i) % 3 == 1 else -1.0
+    t2 = np.arcsin(np.clip(s * R[..., i, k], -1.0, 1.0))
+    t1 = np.arctan2(-s * R[..., j, k], R[..., k, k])
+    t3 = np.arctan2(-s * R[..., i, j], R[..., i, i])
+    return np.stack([t1, t2, t3], axis=-1)
+
+
 def fk(root_pos: np.ndarray, root_rot: np.ndarray, angles: np.ndarray, offsets: np.ndarray):
     """Forward kinematics of the humanoid: positions ``(T,22,3)`` and body rotations ``(T,22,3,3)``.
 
@@ -268,10 +284,9 @@ def retarget_many(motions: list, joint_range: np.ndarray, shapes: list | None = 
     angles = np.zeros((T, len(HINGE_BODIES), 3))
     hb = np.array(HINGE_BODIES)
     local = np.swapaxes(Rw[:, [sk.PARENTS[j] for j in HINGE_BODIES]], -1, -2) @ Rw[:, hb]  # (T,16,3,3)
-    for order in sorted({AXIS_ORDER[j] for j in HINGE_BODIES}):  # one scipy call per axis order
+    for order in sorted({AXIS_ORDER[j] for j in HINGE_BODIES}):  # one vectorised call per axis order
         cols = [b for b, j in enumerate(HINGE_BODIES) if AXIS_ORDER[j] == order]
-        eul = Rotation.from_matrix(local[:, cols].reshape(-1, 3, 3)).as_euler(order.upper())
-        angles[:, cols] = eul.reshape(T, len(cols), 3)
+        angles[:, cols] = intrinsic_euler(local[:, cols], order)
     quat = Rotation.from_matrix(Rw[:, 0]).as_quat()[:, [3, 0, 1, 2]]
     for s0, s1 in zip(bounds[:-1], bounds[1:]):
         a = np.unwrap(angles[s0:s1], axis=0)
