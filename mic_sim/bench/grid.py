@@ -184,7 +184,6 @@ def prior_fingerprint(prior: str) -> str:
     """SHA-256 (16 hex) of the prior checkpoint a cell runs with: "shipped" resolves like
     ``load_prior`` does ($MIC_SIM_PRIOR, else the shipped file). It enters every cell's hash, so a
     retrained or swapped prior recomputes the cells instead of silently reusing old ones."""
-    import os
     from pathlib import Path
 
     if prior in ("shipped", "", None):
@@ -197,11 +196,12 @@ def prior_fingerprint(prior: str) -> str:
         st = path.stat()
     except OSError:
         return f"unavailable:{path}"
-    return _file_sha(str(path.resolve()), st.st_size, st.st_mtime_ns, os.environ.get("MIC_SIM_PRIOR", ""))
+    return _file_sha(str(path.resolve()), st.st_size, st.st_mtime_ns)
 
 
 @lru_cache(maxsize=32)
-def _file_sha(path: str, size: int, mtime_ns: int, _env: str) -> str:
+def _file_sha(path: str, size: int, mtime_ns: int) -> str:
+    """Cached by (path, size, mtime): a rewritten file is hashed again."""
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for block in iter(lambda: f.read(1 << 20), b""):

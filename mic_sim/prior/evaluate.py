@@ -235,12 +235,14 @@ def markdown(res: dict, prior_info: dict | None = None) -> str:
             f"Speed: 16 x 196 x 50 DDIM steps in {res['speed_16x196x50_s']} s ({res['threads']} threads).",
         ]
     lines += ["", "Checks: " + ", ".join(f"{k} {'ok' if v else 'FAILS'}" for k, v in res["checks"].items())]
-    if prior_info:
-        keep = {
-            k: prior_info[k] for k in ("step", "train_config", "final_train_loss_mean100") if k in prior_info
-        }
-        if keep:
-            lines += ["", f"Prior: `{json.dumps(keep, default=str)[:600]}`"]
+    tc = (prior_info or {}).get("train_config") or {}
+    if tc:
+        keys = ("loss_weighting", "foot_contact_weight", "velocity_weight")
+        done = ""
+        if "steps" in prior_info:
+            done = f"trained {prior_info['steps']} of {tc.get('steps')} planned steps, "
+        lines += ["", "Prior: " + done + ", ".join(f"{k} {tc[k]}" for k in keys if k in tc)
+                  + (f"; model {tc['model']}" if "model" in tc else "")]
     return "\n".join(lines) + "\n"
 
 
