@@ -1,9 +1,11 @@
 """Speed benchmark of the simulation check, in one run on ``--threads`` (default 2) threads.
 
 Reports (1) the raw batched stepping rate of our humanoid (``mujoco.batch.Batch.rollout``, servos
-holding a standing pose, nothing recorded but time), (2) the check's effective rate on 16 motions x
-196 frames (physics steps / wall time of ``SimulationCheck.__call__``, retargeting, control
-preparation and evaluation included) and (3) their ratio, for each timestep asked for.
+holding a standing pose, nothing recorded but time), (1b) the same for the check's own controls on
+these motions (the physics it cannot avoid), (2) the check's effective rate on 16 motions x 196
+frames (physics steps / wall time of ``SimulationCheck.__call__``, retargeting, control preparation
+and evaluation included) with its split per part, and (3) the ratios, for each timestep asked for.
+The three are measured interleaved, repeat by repeat.
 
     python benchmarks/bench_sim.py [--dt 0.01 0.005] [--repeats 3] [--json OUT]
 
@@ -77,18 +79,38 @@ def raw_rate(dt: float, threads: int, repeats: int) -> float:
     return N * nstep / best
 
 
-def check_rate(x: np.ndarray, dt: float, threads: int, repeats: int) -> tuple[float, float, list[str]]:
+def check_rates(x: np.ndarray, dt: float, threads: int, repeats: int) -> dict:
+    """The check on ``x`` and two raw baselines, interleaved repeat by repeat (the machines are noisy,
+    so each ratio compares timings taken seconds apart), best of ``repeats`` each:
+    - standing: :func:`raw_rate`'s batched rollout of servos holding a standing pose;
+    - same work: the check's own batch and per-step controls for these motions rolled out with
+      nothing recorded but time (the physics the check cannot avoid; the rest is its overhead)."""
     cal = Calibration.load()
     chk = SimulationCheck(calibration=cal, config=replace(HumanoidConfig(), timestep=dt), nthread=threads)
-    reasons = [r.reason for r in chk(x[:2])]  # compile the model outside the timing
-    best = np.inf
+    chk(x[:2])  # compile the model outside the timing
+    hm = chk._model_for(None)
+    members = [(i, np.asarray(m, dtype=np.float64), ()) for i, m in enumerate(x)]
+    rets = chk._retarget([m for _, m, _ in members], hm.joint_range)
+    nstep = (T - 1) * chk.substeps
+    best = {"check": np.inf, "same_work": np.inf}
+    stand = 0.0
+    parts = {}
     for _ in range(repeats):
+        stand = max(stand, raw_rate(dt, threads, 1))
+        batch, nstep, control, spec, _obj = chk._prepare(hm, (), members, rets)
+        t0 = time.perf_counter()
+        batch.rollout(nstep, control, control_spec=spec, record=(mujoco.mjtState.mjSTATE_TIME,))
+        best["same_work"] = min(best["same_work"], time.perf_counter() - t0)
         t0 = time.perf_counter()
         res = chk(x)
-        best = min(best, time.perf_counter() - t0)
-    reasons = [r.reason for r in res]
-    nstep = (T - 1) * chk.substeps
-    return N * nstep / best, best, reasons
+        wall = time.perf_counter() - t0
+        if wall < best["check"]:
+            best["check"], parts = wall, dict(chk.timing)
+    steps = N * nstep
+    return {"raw_steps_per_s": stand, "same_work_steps_per_s": steps / best["same_work"],
+            "check_steps_per_s": steps / best["check"], "check_wall_s": best["check"],
+            "same_work_wall_s": best["same_work"], "split_s": parts,
+            "reasons": [r.reason for r in res]}
 
 
 def placed_scene_ratio(x: np.ndarray, threads: int, repeats: int) -> tuple[float, float]:
@@ -133,14 +155,19 @@ def main(argv=None) -> int:
     print(f"motions: {source}; {N} x {T} frames at 20 fps")
     rows = []
     for dt in args.dt:
-        raw = raw_rate(dt, args.threads, args.repeats)
-        eff, wall, reasons = check_rate(x, dt, args.threads, args.repeats)
-        row = {"dt": dt, "raw_steps_per_s": raw, "check_steps_per_s": eff, "ratio": eff / raw,
-               "check_wall_s": wall, "reasons": reasons}
-        rows.append(row)
-        print(f"dt={dt:.3f}: raw batched {raw:9.0f} steps/s | check {eff:9.0f} steps/s "
-              f"({wall:.3f} s for {N}x{T}) | ratio {eff / raw:.2f} | goals: ratio>=0.8 "
-              f"{'met' if eff / raw >= 0.8 else 'NOT met'}, <=1 s {'met' if wall <= 1.0 else 'NOT met'}")
+        r = check_rates(x, dt, args.threads, args.repeats)
+        r["dt"] = dt
+        r["ratio"] = r["check_steps_per_s"] / r["raw_steps_per_s"]
+        r["ratio_same_work"] = r["check_steps_per_s"] / r["same_work_steps_per_s"]
+        rows.append(r)
+        split = ", ".join(f"{k} {v:.3f}" for k, v in r["split_s"].items())
+        print(f"dt={dt:.3f}: raw batched (standing) {r['raw_steps_per_s']:9.0f} steps/s | same work, nothing "
+              f"recorded {r['same_work_steps_per_s']:9.0f} steps/s | check {r['check_steps_per_s']:9.0f} steps/s "
+              f"({r['check_wall_s']:.3f} s for {N}x{T}: {split})")
+        print(f"           ratio check/standing {r['ratio']:.2f}, check/same work {r['ratio_same_work']:.2f} | "
+              f"goals: ratio>=0.8 {'met' if r['ratio'] >= 0.8 else 'NOT met'} (standing), "
+              f"{'met' if r['ratio_same_work'] >= 0.8 else 'NOT met'} (same work); "
+              f"<=1 s {'met' if r['check_wall_s'] <= 1.0 else 'NOT met'}")
     shared, separate = placed_scene_ratio(x, args.threads, args.repeats)
     print(f"per-motion bar poses (HSI-2): shared model {shared:.3f} s vs one model per pose "
           f"{separate:.3f} s for {N}x{T} (compiles included) | speed-up {separate / shared:.1f}x")

@@ -26,6 +26,8 @@ from __future__ import annotations
 
 import copy
 import json
+import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -59,6 +61,14 @@ REASON_ORDER = ("penetration", "floating", "skating", "fell", "residual-exceeded
 GEOMETRIC_TERMS, PHYSICS_TERMS = REASON_ORDER[:3], REASON_ORDER[3:]
 # Compiled models by (config, scene pieces): tasks build one SimulationCheck per sample.
 _MODEL_CACHE: dict = {}
+_POOLS: dict = {}
+
+
+def _pool(workers: int) -> ThreadPoolExecutor:
+    """A process-wide thread pool per size (the check is called thousands of times in sampling)."""
+    if workers not in _POOLS:
+        _POOLS[workers] = ThreadPoolExecutor(workers, thread_name_prefix="mic-sim-check")
+    return _POOLS[workers]
 
 
 @dataclass
@@ -129,15 +139,53 @@ def _quat_to_mat(q: np.ndarray) -> np.ndarray:
     ], -2)
 
 
-def _angular_velocity(R: np.ndarray, fps: float) -> np.ndarray:
-    """World angular velocity ``(T,3)`` of rotations ``R (T,3,3)`` by central differences."""
+def _rotvec(M: np.ndarray) -> np.ndarray:
+    """Rotation vectors ``(...,3)`` of rotation matrices ``M (...,3,3)`` (closed-form log map).
+
+    Near a half turn the skew part vanishes and the closed form loses precision; those (rare: two
+    frames apart a body never turns that far) go through scipy."""
     from scipy.spatial.transform import Rotation
 
-    T = len(R)
+    tr = M[..., 0, 0] + M[..., 1, 1] + M[..., 2, 2]
+    angle = np.arccos(np.clip(0.5 * (tr - 1.0), -1.0, 1.0))
+    skew = np.stack([M[..., 2, 1] - M[..., 1, 2], M[..., 0, 2] - M[..., 2, 0],
+                     M[..., 1, 0] - M[..., 0, 1]], axis=-1)
+    small = angle < 1e-6
+    f = np.where(small, 0.5 + angle ** 2 / 12.0, angle / (2.0 * np.sin(np.where(small, 1.0, angle))))
+    out = skew * f[..., None]
+    far = angle > 3.0
+    if np.any(far):
+        out[far] = Rotation.from_matrix(M[far]).as_rotvec()
+    return out
+
+
+def _angular_velocity(R: np.ndarray, fps: float) -> np.ndarray:
+    """World angular velocity ``(n,T,3)`` of rotations ``R (n,T,3,3)`` by central differences
+    (one-sided at the ends)."""
+    T = R.shape[1]
     nxt, prv = np.minimum(np.arange(T) + 1, T - 1), np.maximum(np.arange(T) - 1, 0)
     span = (nxt - prv).clip(min=1) / fps
-    d = Rotation.from_matrix(R[nxt] @ np.swapaxes(R[prv], -1, -2)).as_rotvec()
+    d = _rotvec(R[:, nxt] @ np.swapaxes(R[:, prv], -1, -2))
     return d / span[:, None]
+
+
+def _upsample(X: np.ndarray, k: int) -> np.ndarray:
+    """Per-step setpoints ``(n, (T-1) k, d)`` of per-frame ``X (n, T, d)``: linear interpolation at
+    the END of each physics step (step s of frame f ends at t = f + (s+1)/k frames)."""
+    w = (np.arange(1, k + 1) / k)[:, None]
+    n, T, d = X.shape
+    return (X[:, :-1, None] * (1.0 - w) + X[:, 1:, None] * w).reshape(n, (T - 1) * k, d)
+
+
+def _columns(idx) -> slice | np.ndarray:
+    """``idx`` as a basic slice when it is an arithmetic progression (a strided view: writing into
+    it is a plain copy, much faster than a fancy-indexed scatter), else the index array."""
+    idx = np.asarray(idx).ravel()
+    if idx.size > 1:
+        step = idx[1] - idx[0]
+        if step > 0 and np.all(np.diff(idx) == step):
+            return slice(int(idx[0]), int(idx[-1]) + 1, int(step))
+    return idx
 
 
 # Segment centres (midpoints of joint pairs) and mass fractions for the reference's centre of mass.
@@ -239,6 +287,7 @@ class SimulationCheck:
 
     ``scene``: None (floor), a piece / :class:`Scene` for every motion, or a list with one entry per
     motion. ``calibration``: a :class:`Calibration`, a path, or None for the shipped one.
+    After a call, ``timing`` holds its wall seconds per part (retarget, prepare, rollout, evaluate).
     """
 
     def __init__(self, scene=None, calibration=None, config: HumanoidConfig | None = None,
@@ -259,6 +308,7 @@ class SimulationCheck:
         if abs(sub - round(sub)) > 1e-6:
             raise ValueError("timestep must divide the frame period")
         self.substeps = int(round(sub))
+        self.timing: dict[str, float] = {}
 
     def check(self, joints, lengths=None) -> list[SimResult]:
         """Same as calling the check."""
@@ -324,6 +374,7 @@ class SimulationCheck:
         # Motions share one compiled model (and one batched rollout) when their scenes differ only in
         # where rigid static pieces stand (the HSI-2 bar is placed per motion): those poses are set
         # per world below, so MIC's candidates do not each compile a model and roll out alone.
+        self.timing = dict.fromkeys(("retarget", "prepare", "rollout", "evaluate"), 0.0)
         groups: dict = {}
         for i, x, scene in items:
             pieces = tuple(pieces_of(scene))
@@ -334,12 +385,64 @@ class SimulationCheck:
                 results[i] = res
         return results  # type: ignore[return-value]
 
+    def _clock(self, part: str, t0: float) -> float:
+        now = time.perf_counter()
+        self.timing[part] += now - t0
+        return now
+
     # -- the batched rollout ----------------------------------------------------------------------
     def _run_group(self, hm: HumanoidModel, pieces: tuple, members: list):
+        t0 = time.perf_counter()
+        rets = self._retarget([x for _, x, _ in members], hm.joint_range)
+        t0 = self._clock("retarget", t0)
+        prep = self._prepare(hm, pieces, members, rets)
+        t0 = self._clock("prepare", t0)
+        batch, nstep, control, control_spec, obj = prep
+        m = hm.model
+        out = {
+            "sensordata": np.full((len(rets), nstep, m.nsensordata), np.nan),
+            mujoco.mjtState.mjSTATE_TIME: np.full((len(rets), nstep, 1), np.nan),
+            "actuator_force": np.full((len(rets), nstep, m.nactuator), np.nan),
+        }
+        failed = set()
+        try:
+            batch.rollout(nstep, control, control_spec=control_spec,
+                          record=("sensordata", mujoco.mjtState.mjSTATE_TIME, "actuator_force"), out=out)
+        except mujoco.batch.SimulationError as err:
+            failed = {int(i) for i in err.ids}
+        t0 = self._clock("rollout", t0)
+        sd, tm = out["sensordata"], out[mujoco.mjtState.mjSTATE_TIME][..., 0]
+        # Joint servos at their torque limit (jitter drives them there; natural motion rarely does).
+        limit = m.actuator_forcerange[hm.joint_actuators, 1]
+        jsat = (np.abs(out["actuator_force"][..., hm.joint_actuators]) >= 0.98 * limit).mean(axis=-1)
+
+        area_pieces = [p for p in pieces if isinstance(p, Area)]
+        for b, ((i, x, _), r) in enumerate(zip(members, rets)):
+            res = self._evaluate(hm, r, len(x), sd[b], tm[b], jsat[b], b in failed, area_pieces, obj)
+            t0 = self._clock("evaluate", t0)
+            yield i, res
+
+    def _retarget(self, motions: list, joint_range: np.ndarray) -> list[Retargeted]:
+        """:func:`retarget_many` in ``nthread`` interleaved chunks on a thread pool: numpy releases
+        the GIL inside its array operations, so the chunks overlap (1.2-1.5x on 2 cores for 16 x 196
+        frames); small batches stay serial."""
+        chunks = min(self.nthread, len(motions) // 4)
+        if chunks < 2:
+            return retarget_many(motions, joint_range)
+        parts = [list(range(c, len(motions), chunks)) for c in range(chunks)]
+        done = list(_pool(chunks).map(lambda idx: retarget_many([motions[i] for i in idx], joint_range), parts))
+        out: list = [None] * len(motions)
+        for idx, rets in zip(parts, done):
+            for i, r in zip(idx, rets):
+                out[i] = r
+        return out
+
+    def _prepare(self, hm: HumanoidModel, pieces: tuple, members: list, rets: list[Retargeted]):
+        """The batch (initial state, per-world shapes and scene poses) and the per-step controls of
+        one group: ``(batch, nstep, control, control_spec, carried object or None)``."""
         m = hm.model
         fps, k = self.fps, self.substeps
         n = len(members)
-        rets = retarget_many([x for _, x, _ in members], hm.joint_range)
         Ls = [len(x) for _, x, _ in members]
         Tm = max(Ls)
         nstep = (Tm - 1) * k
@@ -347,19 +450,20 @@ class SimulationCheck:
 
         # Reference arrays, padded by holding the last frame (zero velocity beyond it).
         ang = np.zeros((n, Tm, nh))
-        angv = np.zeros((n, Tm, nh))
         rpos = np.zeros((n, Tm, 3))
         rquat = np.zeros((n, Tm, 4))
-        rvel = np.zeros((n, Tm, 3))
-        romg = np.zeros((n, Tm, 3))
+        rrot = np.zeros((n, Tm, 3, 3))
         for b, (r, L) in enumerate(zip(rets, Ls)):
-            a = r.angles.reshape(L, nh)
-            ang[b, :L], ang[b, L:] = a, a[-1]
-            angv[b, :L] = np.gradient(a, 1.0 / fps, axis=0)
+            ang[b, :L], ang[b, L:] = r.angles.reshape(L, nh), r.angles[-1].reshape(nh)
             rpos[b, :L], rpos[b, L:] = r.root_pos, r.root_pos[-1]
             rquat[b, :L], rquat[b, L:] = r.root_quat, r.root_quat[-1]
-            rvel[b, :L] = np.gradient(r.root_pos, 1.0 / fps, axis=0)
-            romg[b, :L] = _angular_velocity(r.rotations[:, 0], fps)
+            rrot[b, :L], rrot[b, L:] = r.rotations[:, 0], r.rotations[-1, 0]
+        angv, rvel, romg = np.zeros_like(ang), np.zeros_like(rpos), np.zeros_like(rpos)
+        for L in sorted(set(Ls)):  # finite differences over each motion's own frames, by length
+            g = [b for b, Lb in enumerate(Ls) if Lb == L]
+            angv[g, :L] = np.gradient(ang[g, :L], 1.0 / fps, axis=1)
+            rvel[g, :L] = np.gradient(rpos[g, :L], 1.0 / fps, axis=1)
+            romg[g, :L] = _angular_velocity(rrot[g, :L], fps)
 
         # Velocity setpoints are bounded: finite differences of a jittery reference would otherwise
         # kick light segments hard enough to blow the simulation up (a human never exceeds these).
@@ -367,48 +471,40 @@ class SimulationCheck:
         np.clip(rvel, -VEL_LIMITS[1], VEL_LIMITS[1], out=rvel)
         np.clip(romg, -VEL_LIMITS[2], VEL_LIMITS[2], out=romg)
 
-        # Per-step setpoints: linear interpolation at the END of each step (t = (s+1) dt).
-        u = (np.arange(nstep) + 1) / k
-        i0 = np.minimum(np.floor(u).astype(np.int64), Tm - 2)
-        w = (u - i0)[None, :, None]
-
-        def lerp(X):
-            return X[:, i0] * (1 - w) + X[:, i0 + 1] * w
-
-        q_ang, q_angv = lerp(ang), lerp(angv)
-        m_pos, m_quat = lerp(rpos), lerp(rquat)
-        m_quat /= np.linalg.norm(m_quat, axis=-1, keepdims=True)
-        Rref = _quat_to_mat(m_quat)  # (n, nstep, 3, 3)
-        v_loc = np.einsum("nsji,nsj->nsi", Rref, lerp(rvel))
-        w_loc = np.einsum("nsji,nsj->nsi", Rref, lerp(romg))
-
-        ctrl = np.zeros((n, nstep, m.nu))
-        jc = hm.joint_ctrl.ravel()
-        ctrl[..., jc] = q_ang
-        ctrl[..., jc + 1] = q_angv
-        if self.feedforward:
-            ctrl[..., jc + 2] = lerp(self._feedforward(hm, rets, Ls, Tm, ang, angv, rpos, rquat, rvel, romg))
-        rc = hm.residual_ctrl
-        ctrl[..., rc[:3] + 1] = v_loc
-        ctrl[..., rc[3:] + 1] = w_loc
-
-        spec_bits = [mujoco.mjtState.mjSTATE_CTRL]
-        parts = [ctrl]
+        # One control array, written column block by column block (strided views, no concatenation):
+        # [actuator ctrl | equality active | mocap pos | mocap quat], MuJoCo's control_spec order.
         obj = next((p for p in pieces if isinstance(p, CarriedObject)), None)
+        spec_bits = [mujoco.mjtState.mjSTATE_CTRL]
         if m.neq:
-            eq = np.zeros((n, nstep, m.neq))
-            if obj is not None:
-                hand0 = np.asarray(obj.p0)
-                for b, r in enumerate(rets):
-                    hand = to_motion(r.positions[:, sk.LEFT_WRIST])
-                    near = np.nonzero(np.linalg.norm(hand - hand0, axis=-1) <= obj.reach)[0]
-                    if near.size:
-                        eq[b, max(int(near[0]) * k - 1, 0):, 0] = 1.0
             spec_bits.append(mujoco.mjtState.mjSTATE_EQ_ACTIVE)
-            parts.append(eq)
         spec_bits += [mujoco.mjtState.mjSTATE_MOCAP_POS, mujoco.mjtState.mjSTATE_MOCAP_QUAT]
-        parts += [m_pos, m_quat]
-        control = np.concatenate(parts, axis=-1)
+        width = m.nu + m.neq + 7
+        control = np.zeros((n, nstep, width))
+        ctrl = control[..., :m.nu]
+        jc = hm.joint_ctrl.ravel()
+        ctrl[..., _columns(jc)] = _upsample(ang, k)
+        ctrl[..., _columns(jc + 1)] = _upsample(angv, k)
+        if self.feedforward:
+            ff = self._feedforward(hm, rets, Ls, Tm, ang, angv, rpos, rquat, rvel, romg)
+            ctrl[..., _columns(jc + 2)] = _upsample(ff, k)
+        m_pos = control[..., m.nu + m.neq:m.nu + m.neq + 3]
+        m_quat = control[..., m.nu + m.neq + 3:]
+        m_pos[:] = _upsample(rpos, k)
+        q = _upsample(rquat, k)
+        q /= np.linalg.norm(q, axis=-1, keepdims=True)
+        m_quat[:] = q
+        Rref = _quat_to_mat(q)  # (n, nstep, 3, 3)
+        rc = hm.residual_ctrl
+        ctrl[..., _columns(rc[:3] + 1)] = np.einsum("nsji,nsj->nsi", Rref, _upsample(rvel, k))
+        ctrl[..., _columns(rc[3:] + 1)] = np.einsum("nsji,nsj->nsi", Rref, _upsample(romg, k))
+        if m.neq and obj is not None:
+            eq = control[..., m.nu:m.nu + m.neq]
+            hand0 = np.asarray(obj.p0)
+            for b, r in enumerate(rets):
+                hand = to_motion(r.positions[:, sk.LEFT_WRIST])
+                near = np.nonzero(np.linalg.norm(hand - hand0, axis=-1) <= obj.reach)[0]
+                if near.size:
+                    eq[b, max(int(near[0]) * k - 1, 0):, 0] = 1.0
         control_spec = 0
         for bit in spec_bits:
             control_spec |= int(bit)
@@ -421,8 +517,7 @@ class SimulationCheck:
             qpos0[b, 2] += max(0.0, -first_frame_lowest_point(r))
         qvel0 = np.zeros((n, m.nv))
         qvel0[:, 0:3] = rvel[:, 0]
-        R0 = np.stack([r.rotations[0, 0] for r in rets])
-        qvel0[:, 3:6] = np.einsum("nji,nj->ni", R0, romg[:, 0])  # free joint: body-frame angular velocity
+        qvel0[:, 3:6] = np.einsum("nji,nj->ni", rrot[:, 0], romg[:, 0])  # free joint: body-frame angular velocity
         qvel0[:, 6:] = 0.0
         qvel0[:, hm.hinge_dof.ravel()] = angv[:, 0]
         batch.bind("qpos")[:] = qpos0
@@ -449,26 +544,7 @@ class SimulationCheck:
                 aabb[b, gid] = np.concatenate([np.zeros(3), geom_size[b, gid]])
 
         self._place_pieces(batch, m, [own for _, _, own in members], body_pos)
-
-        out = {
-            "sensordata": np.full((n, nstep, m.nsensordata), np.nan),
-            mujoco.mjtState.mjSTATE_TIME: np.full((n, nstep, 1), np.nan),
-            "actuator_force": np.full((n, nstep, m.nactuator), np.nan),
-        }
-        failed = set()
-        try:
-            batch.rollout(nstep, control, control_spec=control_spec,
-                          record=("sensordata", mujoco.mjtState.mjSTATE_TIME, "actuator_force"), out=out)
-        except mujoco.batch.SimulationError as err:
-            failed = {int(i) for i in err.ids}
-        sd, tm = out["sensordata"], out[mujoco.mjtState.mjSTATE_TIME][..., 0]
-        # Joint servos at their torque limit (jitter drives them there; natural motion rarely does).
-        limit = m.actuator_forcerange[hm.joint_actuators, 1]
-        jsat = (np.abs(out["actuator_force"][..., hm.joint_actuators]) >= 0.98 * limit).mean(axis=-1)
-
-        area_pieces = [p for p in pieces if isinstance(p, Area)]
-        for b, ((i, _, _), r, L) in enumerate(zip(members, rets, Ls)):
-            yield i, self._evaluate(hm, r, L, sd[b], tm[b], jsat[b], b in failed, area_pieces, obj)
+        return batch, nstep, control, control_spec, obj
 
     @staticmethod
     def _place_pieces(batch, m, scenes: list[tuple], body_pos: np.ndarray) -> None:
