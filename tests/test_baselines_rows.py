@@ -221,3 +221,22 @@ def test_methods_command_lists_every_row(capsys):
         assert name in text
     assert main(["methods", "-v", "dno"]) == 0
     assert "empty prompt" in capsys.readouterr().out
+
+
+def test_mic_warm_start_warmup_reaches_the_optimiser(gauss, monkeypatch):
+    """``warm_start_warmup`` is the warm start's lr warm-up; unset, DNO's min(50, iters // 2)."""
+    import mic_sim.baselines.mic as mic_mod
+
+    seen = []
+    real = mic_mod.make_init_noise_fn
+
+    def spy(*args, **kw):
+        seen.append(kw["warmup"])
+        return real(*args, **kw)
+
+    monkeypatch.setattr(mic_mod, "make_init_noise_fn", spy)
+    head = head_objective()
+    for over in ({}, {"warm_start_warmup": 1}):
+        get_method("mic", warm_start_iters=4, config={"steps": 5}, **over).generate(
+            gauss, PROMPTS, LENGTHS, [head], SEEDS)
+    assert seen == [2, 1]

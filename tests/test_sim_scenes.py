@@ -89,3 +89,14 @@ def test_object_support_holds_the_object_but_is_no_obstacle(walk):
     assert not any(k.startswith("penetration:object") for k in res.diagnostics)
     assert res.tracked_joints[-1, 0, 2] > 1.5  # not stopped by the column at z = 1
     np.testing.assert_allclose(res.diagnostics["object_pos"][-1], obj.p0, atol=0.02)  # still supported
+
+
+
+def test_collision_extent_is_reported(walk):
+    """A collision reports its largest depth and its extent (mean depth over frames / threshold)."""
+    res = SimulationCheck(scene=Barrier(z=1.0, height=1.4), calibration=OPEN)(walk[None])[0]
+    stats = res.diagnostics["stats"]
+    assert res.reason == "collision:barrier"
+    assert stats["collision_depth:barrier"] > OPEN.collision_depth
+    depth = res.diagnostics["penetration:barrier"]
+    assert stats["collision_extent:barrier"] == pytest.approx(depth[1:].mean() / OPEN.collision_depth, rel=1e-5)

@@ -35,6 +35,7 @@ class MICParams:
     warm_start_ode_steps: int | None = None  # None: MIC's own chain (MICConfig.steps), so that the
     # optimised x_T is optimal for the chain it then drives (with eta = 0 exactly that chain)
     warm_start_text: bool = True
+    warm_start_warmup: int | None = None  # lr warm-up iterations; None: DNO's min(50, iters // 2)
 
 
 class MIC(Method):
@@ -79,7 +80,8 @@ class MIC(Method):
                     iters=p.warm_start_iters,
                     lr=p.warm_start_lr,
                     ode_steps=p.warm_start_ode_steps or cfg.steps,
-                    warmup=min(50, p.warm_start_iters // 2),
+                    warmup=(min(50, p.warm_start_iters // 2) if p.warm_start_warmup is None
+                            else p.warm_start_warmup),
                     decorrelate_scale=1000.0,
                     text_override=None if p.warm_start_text else "",
                     guidance=cfg.guidance,

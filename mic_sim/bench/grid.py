@@ -65,8 +65,11 @@ PAPER_PROTOCOL: dict[str, Any] = {
 # What fits the 2-core CPU the benchmark is meant to finish on in under two hours (issue #8): the
 # same grid, fewer samples, a 10-step DDIM chain for every row, and smaller optimisation budgets.
 # Every number here becomes a footnote of every table it touches (``protocol_notes``).
-_MIC_CPU = {"warm_start_iters": 50, "config": {"eta": 0.0, "simulation_window": [0.0, 0.6],
-                                               "simulation_stride": 3, "objective_clip": 1.0}}
+# Warm-ups follow the reference's share of the budget (DNO: 50 of 300 iterations) when the budget is
+# cut: DNO's fixed 50 would spend half of 100 iterations, and half of MIC's 50, at a reduced rate.
+_MIC_CPU = {"warm_start_iters": 50, "warm_start_warmup": 8,
+            "config": {"eta": 0.0, "simulation_window": [0.0, 0.6], "simulation_stride": 3,
+                       "objective_clip": 1.0}}
 PROTOCOLS: dict[str, dict[str, Any]] = {
     "paper": {"samples": dict(PAPER_PROTOCOL["samples"]), "steps": PAPER_PROTOCOL["steps"],
               "method_configs": {}, "notes": []},
@@ -74,20 +77,22 @@ PROTOCOLS: dict[str, dict[str, Any]] = {
         "samples": {"HSI-1": 8, "HSI-2": 6, "HSI-3": 8, "GEO-1": 4, "HOI-1": 4},
         "steps": 10,
         "method_configs": {
-            "dno": {"iters": 100},
+            "dno": {"iters": 100, "warmup": 17},
             **{m: _MIC_CPU for m in ("mic", "mic_separate", "mic_no_regulation", "mic_no_allocation",
                                      "mic_no_coordination")},
         },
         "notes": [
             "CPU protocol (`--protocol cpu`, the default of `tox -e bench`): every row samples with the "
             "same 10-step DDIM chain (paper: 100) so that the whole grid fits about an hour on 2 cores.",
-            "MIC rows: 50 warm-start iterations (DNO's optimiser through the same 10-step chain), then "
+            "MIC rows: 50 warm-start iterations (DNO's optimiser through the same 10-step chain, lr "
+            "warm-up 8 iterations), then "
             "the step-wise control with DDIM eta = 0 (control enters as the mean shift sigma_c u, see "
             "mic_sim.control.controller) so that the warm-started x_T keeps its meaning; the simulation "
             "criterion is queried on every 3rd step with normalised t <= 0.6 (paper: every step); each "
             "objective control is bounded to RMS 1 noise unit over its scope (MICConfig.objective_clip; "
             "the paper has no bound).",
-            "DNO: 100 iterations (reference editing evaluation: 300).",
+            "DNO: 100 iterations (reference editing evaluation: 300) with a 17-iteration lr warm-up "
+            "(reference: 50 of 300; the same share of the budget).",
         ],
     },
 }

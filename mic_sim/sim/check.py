@@ -654,9 +654,14 @@ class SimulationCheck:
             found, dist = sdv[:, sl][:, 0], sdv[:, sl][:, 1]
             depth = np.where(found > 0, -dist, 0.0)
             diag[f"penetration:{g}"] = np.concatenate([[0.0], depth[idx]]).astype(np.float32)
-            if depth.max() > cal.collision_depth and reason == "ok":
-                reason = f"collision:{g}"
+            if depth.max() > cal.collision_depth:
                 stats[f"collision_depth:{g}"] = float(depth.max())
+                # Mean depth over frames / threshold: a diagnostic, not part of the score (the body
+                # is stopped by the piece, so depth saturates at about 1 cm and does not grade how far
+                # the reference goes through it; tried as a score term for HSI-2, it did not help).
+                stats[f"collision_extent:{g}"] = float(depth[idx].mean() / cal.collision_depth)
+                if reason == "ok":
+                    reason = f"collision:{g}"
         if reason == "ok" and areas:
             pts = tracked[:, [0, 7, 8, 10, 11]]
             if any(a.outside(pts).any() for a in areas):
