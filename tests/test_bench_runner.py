@@ -319,3 +319,18 @@ def test_the_prior_checkpoint_content_enters_the_cell_hash(tmp_path, monkeypatch
     explicit = BenchConfig(protocol="cpu", prior=str(a))
     same = cfg.cell_config("HSI-2", "mdm")["prior_sha256"]
     assert explicit.cell_config("HSI-2", "mdm")["prior_sha256"] == same
+
+
+def test_the_simulation_calibration_enters_the_cell_hash(monkeypatch):
+    """A recalibrated simulation check changes verdicts: cells must be recomputed, not reused."""
+    from mic_sim.bench import grid
+    from mic_sim.bench.grid import BenchConfig, stable_hash
+    from mic_sim.sim.check import Calibration
+
+    cfg = BenchConfig(protocol="cpu")
+    h = stable_hash(cfg.cell_config("HSI-2", "mdm"))
+    assert stable_hash(cfg.cell_config("HSI-2", "mdm")) == h
+    shipped = Calibration.load()
+    monkeypatch.setattr(Calibration, "load", classmethod(lambda cls, path=None: cls(
+        **{**grid.asdict(shipped), "balance_torque": shipped.balance_torque * 1.5})))
+    assert stable_hash(cfg.cell_config("HSI-2", "mdm")) != h

@@ -150,3 +150,58 @@ def test_threaded_retargeting_equals_serial_and_timing_is_reported(natural):
     chk(np.stack([natural[:30]] * 2))
     assert set(chk.timing) == {"retarget", "prepare", "rollout", "evaluate"}
     assert chk.timing["rollout"] > 0.0
+
+
+def _lying_on_back(T: int = 40) -> np.ndarray:
+    """The rest pose turned to lie on its back, pelvis joint 10 cm above the floor (motion coords)."""
+    from scipy.spatial.transform import Rotation
+
+    from mic_sim.sim.frames import to_motion
+    from mic_sim.sim.humanoid import HINGE_BODIES, default_offsets
+    from mic_sim.sim.retarget import fk
+
+    rot = np.broadcast_to(Rotation.from_euler("y", -90, degrees=True).as_matrix(), (T, 3, 3)).copy()
+    p, _ = fk(np.zeros((T, 3)), rot, np.zeros((T, len(HINGE_BODIES), 3)), default_offsets())
+    p[..., 2] += 0.10 - p[0, 0, 2]
+    return to_motion(p).astype(np.float32)
+
+
+def test_a_body_lying_on_the_floor_is_supported_and_passes(check):
+    """Balance's support area is every body part on the floor, not only the soles: the centre of mass
+    of a body lying on its back is ~0.8 m from its feet (m g d ~ 500 Nm with the soles only, 5x the
+    threshold), yet the floor under its torso holds it. A standing body leaning 25 deg still fails."""
+    from mic_sim.sim.check import geometric_terms
+    from mic_sim.sim.retarget import retarget
+
+    hm = check._model_for(None)
+    lying = _lying_on_back()
+    terms = geometric_terms(retarget(lying, hm.joint_range), check.calibration)
+    assert terms["balance_torque"] == 0.0
+    res = check(lying[None])[0]
+    assert res.passed, (res.reason, res.diagnostics["ratios"])
+    lean = corrupt(squat(40, depth=0.1), "lean", np.random.default_rng(0))
+    assert geometric_terms(retarget(lean, hm.joint_range), check.calibration)["balance_torque"] \
+        > check.calibration.balance_torque
+
+
+def test_support_depths_are_the_model_geoms_and_soles_end_at_the_toe_joint(check):
+    """JOINT_SURFACE_DEPTH uses the compiled geoms' radii; the soles' front corners lie under the toe
+    joint (the box's 3 cm overhang past it stands for bending toes), the heel corners at the box's end."""
+    import mujoco
+
+    from mic_sim.sim.humanoid import SEGMENT_RADIUS, default_offsets, foot_box, sole_corners
+
+    m = check._model_for(None).model
+    for seg, radius in SEGMENT_RADIUS.items():
+        names = [f"g_{seg}"] if seg in ("pelvis", "spine1", "spine2", "chest", "neck", "head") \
+            else [f"g_{seg}_l", f"g_{seg}_r"]
+        for name in names:
+            gid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name)
+            assert gid >= 0 and m.geom_size[gid, 0] == pytest.approx(radius), name
+    off = default_offsets()
+    corners = sole_corners(off, np.array([0.08, 0.09]))
+    for k, toe in enumerate((10, 11)):
+        c, h = foot_box(off[toe], (0.08, 0.09)[k])
+        assert np.allclose(np.sort(corners[k, :, 0]), [c[0] - h[0]] * 2 + [off[toe][0]] * 2)
+        assert np.allclose(corners[k, :, 2], -(0.08, 0.09)[k])
+        assert np.allclose(np.sort(corners[k, :, 1]), [-h[1]] * 2 + [h[1]] * 2)

@@ -99,4 +99,5 @@ def test_collision_extent_is_reported(walk):
     assert res.reason == "collision:barrier"
     assert stats["collision_depth:barrier"] > OPEN.collision_depth
     depth = res.diagnostics["penetration:barrier"]
-    assert stats["collision_extent:barrier"] == pytest.approx(depth[1:].mean() / OPEN.collision_depth, rel=1e-5)
+    expected = depth[1:].mean() / OPEN.collision_depth
+    assert stats["collision_extent:barrier"] == pytest.approx(expected, rel=1e-5)

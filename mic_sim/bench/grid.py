@@ -204,6 +204,15 @@ def prior_fingerprint(prior: str) -> str:
     return _file_sha(str(path.resolve()), st.st_size, st.st_mtime_ns)
 
 
+def sim_fingerprint() -> str:
+    """Hash (12 hex) of the simulation check's shipped calibration (every threshold and bound). It
+    enters every cell's hash like the prior's: the Pass column and MIC's criterion depend on it, so a
+    recalibrated check recomputes the cells instead of mixing verdicts of two calibrations."""
+    from ..sim.check import Calibration
+
+    return stable_hash(asdict(Calibration.load()))
+
+
 @lru_cache(maxsize=32)
 def _file_sha(path: str, size: int, mtime_ns: int) -> str:
     """Cached by (path, size, mtime): a rewritten file is hashed again."""
@@ -311,6 +320,7 @@ class BenchConfig:
             "quick": bool(self.quick),
             "prior": self.prior,
             "prior_sha256": prior_fingerprint(self.prior),
+            "sim_calibration": sim_fingerprint(),
             "device": self.device,
             "method_config": self.method_config(method),
             "task_config": self.task_configs.get(task, {}),

@@ -41,6 +41,7 @@ from mic_sim.motion import skeleton as sk
 from mic_sim.sim.frames import to_motion
 from mic_sim.sim.humanoid import (
     BODY_JOINTS,
+    JOINT_SURFACE_DEPTH,
     LEAF_JOINTS,
     MASS_FRACTION,
     TOTAL_MASS,
@@ -212,16 +213,20 @@ def moving_average(x: np.ndarray, size: int) -> np.ndarray:
     return uniform_filter1d(np.asarray(x, dtype=np.float64), size, axis=0, mode="nearest")
 
 
+LIMB_DEPTH = 0.02  # m: joint centre above the body surface, for penetration and floating
 _OTHER_JOINTS = [j for j in range(sk.NUM_JOINTS) if j not in (7, 8, 10, 11)]
 
 
+_OTHER_DEPTH = JOINT_SURFACE_DEPTH[_OTHER_JOINTS]
+
+
 def _feet_and_points(ret: Retargeted):
-    """Sole corners ``(T,2,4,3)`` and the heights ``(T,K)`` of every body point (soles; the other
-    joints less 5 cm of limb radius)."""
+    """Sole corners ``(T,2,4,3)`` and the heights ``(T,K)`` of every body point (the 8 sole corners,
+    then the other joints less 5 cm of limb radius)."""
     P, R = ret.positions, ret.rotations
     soles = sole_corners(ret.offsets, ret.sole_depth)
     feet = np.einsum("tkij,kcj->tkci", R[:, [7, 8]], soles) + P[:, [7, 8], None]  # (T,2,4,3)
-    pts = np.concatenate([feet[..., 2].reshape(len(P), -1), P[:, _OTHER_JOINTS, 2] - 0.05], axis=1)
+    pts = np.concatenate([feet[..., 2].reshape(len(P), -1), P[:, _OTHER_JOINTS, 2] - LIMB_DEPTH], axis=1)
     return feet, pts
 
 
@@ -257,8 +262,10 @@ def geometric_terms(ret: Retargeted, cal: Calibration, fps: float = sk.FPS) -> d
     slowest = np.where(contact, speed, np.inf).min(axis=1)[any_low]
     skate = float(np.percentile(slowest, 25)) if slowest.size >= 5 else 0.0
     # Balance (a kinematic stand-in for the inverse-dynamics root residual): the zero-moment point of
-    # the reference's centre of mass must lie in the support area of the feet on the floor; outside,
-    # only an external torque m g d could hold the body (a lean, an impossible stance).
+    # the reference's centre of mass must lie in the support area of the body on the floor; outside,
+    # only an external torque m g d could hold the body (a lean, an impossible stance). The support
+    # is every part on the floor, not only the soles: a body lying, sitting, kneeling or on its hands
+    # rests there (with the soles only, every real "lies down" clip failed this term).
     com = np.einsum("j,tjd->td", _COM_W, 0.5 * (P[:, _COM_A] + P[:, _COM_B]))
     com_s = moving_average(com, min(5, T))
     if T > 2:
@@ -266,12 +273,16 @@ def geometric_terms(ret: Retargeted, cal: Calibration, fps: float = sk.FPS) -> d
     else:
         acc = np.zeros_like(com_s)
     zmp = com_s[:, :2] - com_s[:, 2:3] / 9.81 * acc[:, :2]
-    corners = feet[..., :2]  # (T, 2, 4, 2)
-    on = (feet[..., 2] < cal.contact_height)  # (T, 2, 4)
+    # A part is on the floor when the surface of its segment (the joint less the segment's radius)
+    # is within contact height: generous for the torso on purpose (the penetration and floating
+    # terms keep the conservative 5 cm, since a radius too large there would read as sinking).
+    support = np.concatenate([feet[..., :2].reshape(T, 8, 2), P[:, _OTHER_JOINTS, :2]], axis=1)  # (T, K, 2)
+    on = np.concatenate([feet[..., 2].reshape(T, 8), P[:, _OTHER_JOINTS, 2] - _OTHER_DEPTH], axis=1) \
+        < cal.contact_height  # (T, K)
     balance = np.zeros(T)
-    lo = np.where(on[..., None], corners, np.inf).min(axis=(1, 2)) - 0.02
-    hi = np.where(on[..., None], corners, -np.inf).max(axis=(1, 2)) + 0.02
-    has = on.any(axis=(1, 2))
+    lo = np.where(on[..., None], support, np.inf).min(axis=1) - 0.02
+    hi = np.where(on[..., None], support, -np.inf).max(axis=1) + 0.02
+    has = on.any(axis=1)
     outside = np.linalg.norm(np.maximum(lo - zmp, 0.0) + np.maximum(zmp - hi, 0.0), axis=-1)
     balance[has] = outside[has]
     bal = float(np.median(balance[has])) * TOTAL_MASS * 9.81 if has.sum() >= 5 else 0.0
@@ -430,7 +441,8 @@ class SimulationCheck:
         if chunks < 2:
             return retarget_many(motions, joint_range)
         parts = [list(range(c, len(motions), chunks)) for c in range(chunks)]
-        done = list(_pool(chunks).map(lambda idx: retarget_many([motions[i] for i in idx], joint_range), parts))
+        done = list(_pool(chunks).map(lambda idx: retarget_many([motions[i] for i in idx], joint_range),
+                                      parts))
         out: list = [None] * len(motions)
         for idx, rets in zip(parts, done):
             for i, r in zip(idx, rets):
@@ -517,7 +529,8 @@ class SimulationCheck:
             qpos0[b, 2] += max(0.0, -first_frame_lowest_point(r))
         qvel0 = np.zeros((n, m.nv))
         qvel0[:, 0:3] = rvel[:, 0]
-        qvel0[:, 3:6] = np.einsum("nji,nj->ni", rrot[:, 0], romg[:, 0])  # free joint: body-frame angular velocity
+        # free joint: body-frame angular velocity
+        qvel0[:, 3:6] = np.einsum("nji,nj->ni", rrot[:, 0], romg[:, 0])
         qvel0[:, 6:] = 0.0
         qvel0[:, hm.hinge_dof.ravel()] = angv[:, 0]
         batch.bind("qpos")[:] = qpos0

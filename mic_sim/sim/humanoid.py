@@ -60,6 +60,18 @@ _GROUP = {1: "hip", 2: "hip", 4: "knee", 5: "knee", 7: "ankle", 8: "ankle", 3: "
 _GAINS = {"hip": (800, 500), "knee": (800, 500), "ankle": (800, 500), "spine": (1000, 500),
           "neck": (500, 250), "collar": (500, 300), "shoulder": (500, 300), "elbow": (500, 150)}
 
+# Capsule / sphere radii (m) of the segments' geoms.
+SEGMENT_RADIUS = {"pelvis": 0.095, "spine1": 0.085, "spine2": 0.09, "chest": 0.11, "collar": 0.045,
+                  "neck": 0.045, "head": 0.1, "upper_arm": 0.048, "forearm": 0.04, "hand": 0.045,
+                  "thigh": 0.07, "shank": 0.05}
+# Depth of the body surface below each joint when that part rests on the floor: the radius of the
+# segment the joint sits in (hips in the thighs, knees in the shanks, wrists in the hands, ...).
+# The feet are boxes (``foot_box``); their entries are unused.
+JOINT_SURFACE_DEPTH = np.array([SEGMENT_RADIUS[s] for s in (
+    "pelvis", "thigh", "thigh", "spine1", "shank", "shank", "spine2", "shank", "shank", "chest",
+    "shank", "shank", "neck", "collar", "collar", "head", "upper_arm", "upper_arm", "forearm", "forearm",
+    "hand", "hand")])
+
 TOTAL_MASS = 70.0
 # de Leva (1996) segment mass fractions, split over our geoms; they sum to 1.
 MASS_FRACTION = {"pelvis": 0.142, "spine1": 0.070, "spine2": 0.069, "chest": 0.196, "collar": 0.010,
@@ -152,11 +164,15 @@ def foot_box(toe: np.ndarray, sole_depth: float | None = None) -> tuple[np.ndarr
 
 
 def sole_corners(offsets: np.ndarray, sole_depth: np.ndarray | None = None) -> np.ndarray:
-    """Bottom corners ``(2, 4, 3)`` of the left / right foot boxes in their ankle body frames."""
+    """Bottom corners ``(2, 4, 3)`` of the left / right soles in their ankle body frames: the foot
+    box's heel corners and, at the front, the sole under the toe joint. The box's 3 cm past the toe
+    joint stands for the toes, which bend: on a foot pointing down (kneeling, lying prone) its rigid
+    tip would read as the reference sinking into the floor while the data's toe joint is above it."""
     out = np.zeros((2, 4, 3))
     for k, toe in enumerate((10, 11)):
         c, h = foot_box(offsets[toe], None if sole_depth is None else sole_depth[k])
-        out[k] = [c + [sx * h[0], sy * h[1], -h[2]] for sx in (-1, 1) for sy in (-1, 1)]
+        x = (c[0] - h[0], float(offsets[toe][0]))
+        out[k] = [[x[i], c[1] + sy * h[1], c[2] - h[2]] for i in (0, 1) for sy in (-1, 1)]
     return out
 
 
@@ -238,35 +254,35 @@ def build_spec(config: HumanoidConfig | None = None, offsets: np.ndarray | None 
     G = mujoco.mjtGeom
     f = MASS_FRACTION
     _add_geom(pelvis, G.mjGEOM_CAPSULE, f["pelvis"], fromto=[-0.01, 0.06, -0.03, -0.01, -0.06, -0.03],
-              size=[0.095], name="g_pelvis")
+              size=[SEGMENT_RADIUS["pelvis"]], name="g_pelvis")
     _add_geom(bodies[3], G.mjGEOM_CAPSULE, f["spine1"], fromto=_shrink([0, 0, 0], off[6], 0.03, 0.01),
-              size=[0.085], name="g_spine1")
-    _add_geom(bodies[6], G.mjGEOM_CAPSULE, f["spine2"], fromto=[0, 0, 0, 0, 0, 0.06], size=[0.09],
-              name="g_spine2")
+              size=[SEGMENT_RADIUS["spine1"]], name="g_spine1")
+    _add_geom(bodies[6], G.mjGEOM_CAPSULE, f["spine2"], fromto=[0, 0, 0, 0, 0, 0.06],
+              size=[SEGMENT_RADIUS["spine2"]], name="g_spine2")
     _add_geom(bodies[9], G.mjGEOM_CAPSULE, f["chest"], fromto=[-0.01, 0.08, 0.07, -0.01, -0.08, 0.07],
-              size=[0.11], name="g_chest")
+              size=[SEGMENT_RADIUS["chest"]], name="g_chest")
     for j, side in ((13, "l"), (14, "r")):
         tip = off[16 if j == 13 else 17]
         _add_geom(bodies[j], G.mjGEOM_CAPSULE, f["collar"], fromto=_shrink([0, 0, 0], tip, 0.02, 0.04),
-                  size=[0.045], name=f"g_collar_{side}")
+                  size=[SEGMENT_RADIUS["collar"]], name=f"g_collar_{side}")
     _add_geom(bodies[12], G.mjGEOM_CAPSULE, f["neck"], fromto=_shrink([0, 0, 0], off[15], 0.0, 0.03),
-              size=[0.045], name="g_neck")
+              size=[SEGMENT_RADIUS["neck"]], name="g_neck")
     _add_geom(bodies[12], G.mjGEOM_SPHERE, f["head"], pos=off[15] + np.array([0.02, 0.0, 0.05]),
-              size=[0.1], name="g_head")
+              size=[SEGMENT_RADIUS["head"]], name="g_head")
     for side, (sh, el, wr) in (("l", (16, 18, 20)), ("r", (17, 19, 21))):
         _add_geom(bodies[sh], G.mjGEOM_CAPSULE, f["upper_arm"],
                   fromto=_shrink([0, 0, 0], off[el], 0.03, 0.03),
-                  size=[0.048], name=f"g_upper_arm_{side}")
+                  size=[SEGMENT_RADIUS["upper_arm"]], name=f"g_upper_arm_{side}")
         _add_geom(bodies[el], G.mjGEOM_CAPSULE, f["forearm"], fromto=_shrink([0, 0, 0], off[wr], 0.03, 0.02),
-                  size=[0.04], name=f"g_forearm_{side}")
+                  size=[SEGMENT_RADIUS["forearm"]], name=f"g_forearm_{side}")
         u = off[wr] / max(np.linalg.norm(off[wr]), 1e-9)
-        _add_geom(bodies[el], G.mjGEOM_SPHERE, f["hand"], pos=off[wr] + 0.06 * u, size=[0.045],
-                  name=f"g_hand_{side}")
+        _add_geom(bodies[el], G.mjGEOM_SPHERE, f["hand"], pos=off[wr] + 0.06 * u,
+                  size=[SEGMENT_RADIUS["hand"]], name=f"g_hand_{side}")
     for side, (hp, kn, an, toe) in (("l", (1, 4, 7, 10)), ("r", (2, 5, 8, 11))):
         _add_geom(bodies[hp], G.mjGEOM_CAPSULE, f["thigh"], fromto=_shrink([0, 0, 0], off[kn], 0.04, 0.04),
-                  size=[0.07], name=f"g_thigh_{side}")
+                  size=[SEGMENT_RADIUS["thigh"]], name=f"g_thigh_{side}")
         _add_geom(bodies[kn], G.mjGEOM_CAPSULE, f["shank"], fromto=_shrink([0, 0, 0], off[an], 0.03, 0.05),
-                  size=[0.05], name=f"g_shank_{side}")
+                  size=[SEGMENT_RADIUS["shank"]], name=f"g_shank_{side}")
         pos, size = foot_box(off[toe])
         _add_geom(bodies[an], G.mjGEOM_BOX, f["foot"], pos=pos, size=size, name=f"g_foot_{side}")
 
