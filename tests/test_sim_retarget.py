@@ -42,11 +42,20 @@ def _mujoco_fk(hm, r):
 
 
 def test_retarget_roundtrip_synthetic_exact():
+    """A motion made by our own FK comes back exactly below spine3; from spine3 up within 1 cm, since
+    spine2 aims at the neck (``LONG_AIM``) along its rest direction spine3 + neck offset, whose neck
+    part is fitted per motion in spine3's data frame (lateral from the collars, up to the neck), not
+    in the model's body frame: a few degrees off, 7 mm at spine3. MuJoCo's FK equals ours exactly."""
+    from mic_sim.sim.retarget import LONG_AIM
+
+    assert LONG_AIM == {6: 12}
     hm = build_humanoid()
     x = squat(40, depth=1.2)
     r = retarget(x, hm.joint_range)
-    np.testing.assert_allclose(r.positions, to_mujoco(x), atol=1e-6)
-    np.testing.assert_allclose(_mujoco_fk(hm, r), to_mujoco(x), atol=1e-5)
+    lower = [0, 1, 2, 3, 4, 5, 6, 7, 8, 10, 11]
+    np.testing.assert_allclose(r.positions[:, lower], to_mujoco(x)[:, lower], atol=1e-6)
+    np.testing.assert_allclose(r.positions, to_mujoco(x), atol=0.01)
+    np.testing.assert_allclose(_mujoco_fk(hm, r), r.positions, atol=1e-6)
 
 
 @pytest.mark.skipif(not FIXTURE.is_file(), reason="tests/fixtures/real_clips.npz not present")
@@ -81,3 +90,42 @@ def test_intrinsic_euler_matches_scipy_and_recomposes():
         ok = np.abs(np.cos(want[:, 1])) > 1e-3
         np.testing.assert_allclose(got[ok], want[ok], atol=1e-9)
         np.testing.assert_allclose(_euler_matrices(order, got), R, atol=1e-9)
+
+
+def test_joint_noise_does_not_swing_the_spine():
+    """Centimetres of joint noise (as in generated motions) must not turn into radian jumps of the
+    spine's reference angles: spine2 aims at the neck, not across its 5 cm bone to spine3 (aiming
+    there, 1 cm of noise gave p99 jumps of 1.34 rad at spine2 and 1.07 at spine3, against 0.60 and
+    0.50 now; the jumps saturated the spine servos of generated motions)."""
+    from mic_sim.sim.humanoid import HINGE_BODIES
+
+    hm = build_humanoid()
+    x = squat(120, depth=0.6).astype(np.float64)
+    noisy = x + np.random.default_rng(0).normal(0.0, 0.01, x.shape)
+    jumps = np.abs(np.diff(retarget(noisy, hm.joint_range).angles, axis=0)).max(axis=2)  # (T-1, 16)
+    for j in (6, 9):
+        assert np.percentile(jumps[:, HINGE_BODIES.index(j)], 99) < 0.8, j
+
+
+def test_a_nearly_straight_elbow_does_not_twist_the_upper_arm():
+    """BEND_TWIST: the upper arm turns into the elbow's bend plane only for clear bends. At 10 deg the
+    plane is noise and flips with it: the twist must stay put (the legs' 0/25 deg ramp would turn the
+    arm by 0.41 x 180 deg between such frames); at 70 deg the plane sets the twist fully."""
+    from mic_sim.sim.retarget import BEND_TWIST, _bend_twist
+
+    _, sign, none_deg, full_deg = BEND_TWIST[16]
+    S = np.broadcast_to(np.eye(3), (2, 3, 3)).copy()
+    d1 = np.array([[0.0, 0.0, -1.0]] * 2)
+    for bend, moved in ((10.0, False), (70.0, True)):
+        b = np.deg2rad(bend)
+        lower = np.array([[np.sin(b), 0.0, -np.cos(b)], [-np.sin(b), 0.0, -np.cos(b)]])  # plane flips
+        out = _bend_twist(S, d1, lower, sign, none_deg, full_deg)
+        if moved:
+            # fully twisted: the body y axis is the bend axis of each frame (opposite in the two)
+            for t in range(2):
+                n = sign * np.cross(d1[t], lower[t])
+                assert np.allclose(out[t][:, 1], n / np.linalg.norm(n), atol=1e-9)
+        else:
+            assert np.allclose(out, S)
+    legs = BEND_TWIST[1]
+    assert (legs[2], legs[3]) == (0.0, 25.0)

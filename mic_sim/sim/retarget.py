@@ -6,7 +6,9 @@ relative to the parent (minimal swing), so the twist never jumps when the body t
   from the left-minus-right child, up axis from the spine child, orthogonalised;
 - the feet take the frame whose forward axis is the ankle->toe direction and whose lateral axis is
   horizontal (box soles lie flat when the data's foot is flat);
-- every other body takes the minimal rotation of its rest bone direction onto the data's direction.
+- every other body takes the minimal rotation of its rest bone direction onto the data's direction
+  (spine2's aim runs on to the neck: its own 5 cm would amplify joint noise, see ``LONG_AIM``);
+  the thighs and upper arms then twist into the plane of the next joint's bend (``BEND_TWIST``).
 The local rotations are decomposed into each body's hinge triplet (intrinsic Euler, middle axis =
 bone axis), unwrapped in time and clipped to the joint ranges.
 
@@ -70,17 +72,32 @@ def _swing(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return R
 
 
+# Bodies aimed past their child, at a grandchild: body -> grandchild. Spine2 -> spine3 is ~5 cm, so
+# the few cm of noise in generated joints swung it (and spine3 back) by up to 2 rad per frame, and the
+# spine servos saturated (the HSI-2 crouches' and most unconstrained samples' "residual-exceeded");
+# spine2 -> neck (~25 cm) sets the same chain without amplifying that noise, and spine3's own frame
+# (from the neck and collars) takes up the rest.
+LONG_AIM = {6: 12}
+
 # Upper limbs whose twist comes from the plane of the next joint's bend: body -> (grandchild, sign of
-# the bend axis along the body's y). A knee flexes about +y, an elbow about -y (humanoid.py ranges).
-BEND_TWIST = {1: (7, 1.0), 2: (8, 1.0), 16: (20, -1.0), 17: (21, -1.0)}
-BEND_FULL = np.sin(np.deg2rad(25.0))  # bends beyond this angle set the twist fully; less: blended
+# the bend axis along the body's y, bend (deg) below which the plane sets no twist, bend from which it
+# sets it fully; blended between). A knee flexes about +y, an elbow about -y (humanoid.py ranges).
+# A nearly straight limb's bend plane is noise and flips as the bend passes through zero: in generated
+# motions that turned the upper arm ~180 deg between frames at elbow bends of 10-25 deg and saturated
+# the shoulder servos (unconstrained samples of the prior passing the check, 32 test captions: 10 with
+# the legs' 0/25 for the arms, 19 with 15/45, 23 with 20/60). The legs keep 0/25: a kneeling or lying
+# body's knee plane must turn the thigh (real "lies down" clips fell with 20/60 for the hips).
+BEND_TWIST = {1: (7, 1.0, 0.0, 25.0), 2: (8, 1.0, 0.0, 25.0), 16: (20, -1.0, 20.0, 60.0),
+              17: (21, -1.0, 20.0, 60.0)}
 
 
-def _bend_twist(S: np.ndarray, d1: np.ndarray, lower: np.ndarray, sign: float) -> np.ndarray:
+def _bend_twist(S: np.ndarray, d1: np.ndarray, lower: np.ndarray, sign: float, none_deg: float,
+                full_deg: float) -> np.ndarray:
     """Twist frames ``S (T,3,3)`` (bone axis ``d1``) about d1 so that their y axis is the bend axis
     of the next segment ``lower`` (weighted by how much it bends: a straight limb keeps its twist)."""
     n = sign * np.cross(d1, _normalize(lower))
-    w = np.clip(np.linalg.norm(n, axis=-1) / BEND_FULL, 0.0, 1.0)
+    lo, hi = np.sin(np.deg2rad(none_deg)), np.sin(np.deg2rad(full_deg))
+    w = np.clip((np.linalg.norm(n, axis=-1) - lo) / (hi - lo), 0.0, 1.0)
     n = _normalize(n - np.sum(n * d1, axis=-1, keepdims=True) * d1)
     y = S[:, :, 1]
     phi = np.arctan2(np.sum(np.cross(y, n) * d1, axis=-1), np.sum(y * n, axis=-1)) * w
@@ -204,6 +221,21 @@ def intrinsic_euler(R: np.ndarray, order: str) -> np.ndarray:
     return np.stack([t1, t2, t3], axis=-1)
 
 
+def _into_range(angles: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Each angle shifted by the whole turns (the same rotation about its hinge) that bring it
+    nearest to its range [lo, hi]: unwrapping keeps a trajectory continuous, but an accumulated turn
+    (e.g. near gimbal lock) would otherwise leave it pinned at a limit, far from the data's pose."""
+    two_pi = 2.0 * np.pi
+    out = angles.copy()
+    for shift in (-two_pi, two_pi):
+        k = np.round(angles / two_pi)  # candidate: the angle moved k turns towards 0, then +-1 turn
+        for cand in (angles - k * two_pi, angles - k * two_pi + shift):
+            gap_new = np.maximum(cand - hi, lo - cand).clip(min=0.0)
+            gap_old = np.maximum(out - hi, lo - out).clip(min=0.0)
+            out = np.where(gap_new < gap_old - 1e-12, cand, out)
+    return out
+
+
 def fk(root_pos: np.ndarray, root_rot: np.ndarray, angles: np.ndarray, offsets: np.ndarray):
     """Forward kinematics of the humanoid: positions ``(T,22,3)`` and body rotations ``(T,22,3,3)``.
 
@@ -265,8 +297,13 @@ def retarget_many(motions: list, joint_range: np.ndarray, shapes: list | None = 
         c = SINGLE_CHILD[j]
         # Aim from the FK position of this joint (not the data's): errors of a non-rigid or
         # differently proportioned skeleton then shrink down the chain instead of carrying over.
-        v = _normalize(P[:, c] - pos[:, j])
-        d = _normalize(OFF[:, c])
+        if j in LONG_AIM:
+            c2 = LONG_AIM[j]
+            v = _normalize(P[:, c2] - pos[:, j])
+            d = _normalize(OFF[:, c] + OFF[:, c2])
+        else:
+            v = _normalize(P[:, c] - pos[:, j])
+            d = _normalize(OFF[:, c])
         if j in (7, 8):  # feet: forward = ankle->toe, lateral = the shin's lateral made horizontal
             h = Rw[:, par][:, :, 1].copy()
             h[:, 2] = 0.0
@@ -280,7 +317,8 @@ def retarget_many(motions: list, joint_range: np.ndarray, shapes: list | None = 
             local_v = np.einsum("tji,tj->ti", Rw[:, par], v)
             Rw[:, j] = Rw[:, par] @ _swing(d, local_v)
             if j in BEND_TWIST:
-                Rw[:, j] = _bend_twist(Rw[:, j], v, P[:, BEND_TWIST[j][0]] - P[:, c], BEND_TWIST[j][1])
+                g, sign, none_deg, full_deg = BEND_TWIST[j]
+                Rw[:, j] = _bend_twist(Rw[:, j], v, P[:, g] - P[:, c], sign, none_deg, full_deg)
     angles = np.zeros((T, len(HINGE_BODIES), 3))
     hb = np.array(HINGE_BODIES)
     local = np.swapaxes(Rw[:, [sk.PARENTS[j] for j in HINGE_BODIES]], -1, -2) @ Rw[:, hb]  # (T,16,3,3)
