@@ -161,10 +161,11 @@ def main(argv=None) -> int:
         r["ratio_same_work"] = r["check_steps_per_s"] / r["same_work_steps_per_s"]
         rows.append(r)
         split = ", ".join(f"{k} {v:.3f}" for k, v in r["split_s"].items())
-        print(f"dt={dt:.3f}: raw batched (standing) {r['raw_steps_per_s']:9.0f} steps/s | same work, nothing "
-              f"recorded {r['same_work_steps_per_s']:9.0f} steps/s | check {r['check_steps_per_s']:9.0f} steps/s "
-              f"({r['check_wall_s']:.3f} s for {N}x{T}: {split})")
-        print(f"           ratio check/standing {r['ratio']:.2f}, check/same work {r['ratio_same_work']:.2f} | "
+        print(f"dt={dt:.3f}: raw batched (standing) {r['raw_steps_per_s']:9.0f} steps/s | same work, "
+              f"nothing recorded {r['same_work_steps_per_s']:9.0f} steps/s | check "
+              f"{r['check_steps_per_s']:9.0f} steps/s ({r['check_wall_s']:.3f} s for {N}x{T}: {split})")
+        print(f"           ratio check/standing {r['ratio']:.2f}, check/same work "
+              f"{r['ratio_same_work']:.2f} | "
               f"goals: ratio>=0.8 {'met' if r['ratio'] >= 0.8 else 'NOT met'} (standing), "
               f"{'met' if r['ratio_same_work'] >= 0.8 else 'NOT met'} (same work); "
               f"<=1 s {'met' if r['check_wall_s'] <= 1.0 else 'NOT met'}")

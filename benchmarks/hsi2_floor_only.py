@@ -60,19 +60,22 @@ def main(argv=None) -> int:
         r["floor_pass"].append(bool(passed[0]))
         r["success"].append(bool(rec["metrics"]["success"]))
         r["bar_reason"].append(rec.get("pass_reason"))
-        r["floor_reason"].append("ok" if passed[0] else res.reason if not res.passed else "task-failed")
-        r["travel"].append(float(min(np.linalg.norm(pel[m] - pel[0]), np.linalg.norm(pel[m] - pel[-1]))))
+        r["floor_reason"].append("ok" if passed[0] else res.reason if not res.passed
+                                 else "task-failed")
+        r["travel"].append(float(min(np.linalg.norm(pel[m] - pel[0]),
+                                     np.linalg.norm(pel[m] - pel[-1]))))
     out = {}
-    print(f"{'row':<22} {'n':>3} {'success':>8} {'Pass bar':>9} {'Pass floor':>11}  travel (min of mid-start, "
-          "mid-end; median m)  floor-only reasons")
+    print(f"{'row':<22} {'n':>3} {'success':>8} {'Pass bar':>9} {'Pass floor':>11}  "
+          "travel (min of mid-start, mid-end; median m)  floor-only reasons")
     for method, r in sorted(rows.items()):
         n = len(r["bar_pass"])
         reasons = collections.Counter(r["floor_reason"])
         out[method] = {"n": n, "success": int(sum(r["success"])), "pass_bar": int(sum(r["bar_pass"])),
-                       "pass_floor": int(sum(r["floor_pass"])), "travel_median": float(np.median(r["travel"])),
-                       "floor_reasons": dict(reasons), "bar_reasons": dict(collections.Counter(r["bar_reason"]))}
-        print(f"{method:<22} {n:>3} {sum(r['success']):>8} {sum(r['bar_pass']):>9} {sum(r['floor_pass']):>11}  "
-              f"{np.median(r['travel']):.2f}  {dict(reasons)}")
+                       "pass_floor": int(sum(r["floor_pass"])),
+                       "travel_median": float(np.median(r["travel"])), "floor_reasons": dict(reasons),
+                       "bar_reasons": dict(collections.Counter(r["bar_reason"]))}
+        print(f"{method:<22} {n:>3} {sum(r['success']):>8} {sum(r['bar_pass']):>9} "
+              f"{sum(r['floor_pass']):>11}  {np.median(r['travel']):.2f}  {dict(reasons)}")
     if args.json:
         args.json.write_text(json.dumps(out, indent=2))
     return 0
