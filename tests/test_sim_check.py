@@ -182,6 +182,13 @@ def test_a_body_lying_on_the_floor_is_supported_and_passes(check):
     lean = corrupt(squat(40, depth=0.1), "lean", np.random.default_rng(0))
     assert geometric_terms(retarget(lean, hm.joint_range), check.calibration)["balance_torque"] \
         > check.calibration.balance_torque
+    # Mocap joints sit near the skin: lowered until its lowest joint (not a foot) is 1 cm above the
+    # floor, the body must not read as sunk (it did with a 5 cm limb depth: penetration 0.040 m).
+    others = [j for j in range(22) if j not in (7, 8, 10, 11)]
+    low = lying.copy()
+    low[..., 1] -= low[0, others, 1].min() - 0.01
+    pen = geometric_terms(retarget(low, hm.joint_range), check.calibration)["penetration"]
+    assert pen < check.calibration.penetration
 
 
 def test_support_depths_are_the_model_geoms_and_soles_end_at_the_toe_joint(check):

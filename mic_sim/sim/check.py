@@ -213,16 +213,17 @@ def moving_average(x: np.ndarray, size: int) -> np.ndarray:
     return uniform_filter1d(np.asarray(x, dtype=np.float64), size, axis=0, mode="nearest")
 
 
-LIMB_DEPTH = 0.02  # m: joint centre above the body surface, for penetration and floating
+# m: a non-foot joint's centre above the body surface, for penetration and floating. Deliberately less
+# than the segments' radii (JOINT_SURFACE_DEPTH, used for balance's support): mocap joints sit near the
+# skin (a wrist on the floor at 1 cm), and with 5 cm real clips lying or on their hands read as sunk.
+LIMB_DEPTH = 0.02
 _OTHER_JOINTS = [j for j in range(sk.NUM_JOINTS) if j not in (7, 8, 10, 11)]
-
-
 _OTHER_DEPTH = JOINT_SURFACE_DEPTH[_OTHER_JOINTS]
 
 
 def _feet_and_points(ret: Retargeted):
     """Sole corners ``(T,2,4,3)`` and the heights ``(T,K)`` of every body point (the 8 sole corners,
-    then the other joints less 5 cm of limb radius)."""
+    then the other joints less ``LIMB_DEPTH``)."""
     P, R = ret.positions, ret.rotations
     soles = sole_corners(ret.offsets, ret.sole_depth)
     feet = np.einsum("tkij,kcj->tkci", R[:, [7, 8]], soles) + P[:, [7, 8], None]  # (T,2,4,3)
@@ -274,8 +275,8 @@ def geometric_terms(ret: Retargeted, cal: Calibration, fps: float = sk.FPS) -> d
         acc = np.zeros_like(com_s)
     zmp = com_s[:, :2] - com_s[:, 2:3] / 9.81 * acc[:, :2]
     # A part is on the floor when the surface of its segment (the joint less the segment's radius)
-    # is within contact height: generous for the torso on purpose (the penetration and floating
-    # terms keep the conservative 5 cm, since a radius too large there would read as sinking).
+    # is within contact height: generous for the torso on purpose (penetration and floating use the
+    # smaller LIMB_DEPTH, since a radius too large there would read as sinking).
     support = np.concatenate([feet[..., :2].reshape(T, 8, 2), P[:, _OTHER_JOINTS, :2]], axis=1)  # (T, K, 2)
     on = np.concatenate([feet[..., 2].reshape(T, 8), P[:, _OTHER_JOINTS, 2] - _OTHER_DEPTH], axis=1) \
         < cal.contact_height  # (T, K)

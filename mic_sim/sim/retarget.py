@@ -221,21 +221,6 @@ def intrinsic_euler(R: np.ndarray, order: str) -> np.ndarray:
     return np.stack([t1, t2, t3], axis=-1)
 
 
-def _into_range(angles: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """Each angle shifted by the whole turns (the same rotation about its hinge) that bring it
-    nearest to its range [lo, hi]: unwrapping keeps a trajectory continuous, but an accumulated turn
-    (e.g. near gimbal lock) would otherwise leave it pinned at a limit, far from the data's pose."""
-    two_pi = 2.0 * np.pi
-    out = angles.copy()
-    for shift in (-two_pi, two_pi):
-        k = np.round(angles / two_pi)  # candidate: the angle moved k turns towards 0, then +-1 turn
-        for cand in (angles - k * two_pi, angles - k * two_pi + shift):
-            gap_new = np.maximum(cand - hi, lo - cand).clip(min=0.0)
-            gap_old = np.maximum(out - hi, lo - out).clip(min=0.0)
-            out = np.where(gap_new < gap_old - 1e-12, cand, out)
-    return out
-
-
 def fk(root_pos: np.ndarray, root_rot: np.ndarray, angles: np.ndarray, offsets: np.ndarray):
     """Forward kinematics of the humanoid: positions ``(T,22,3)`` and body rotations ``(T,22,3,3)``.
 
