@@ -192,3 +192,62 @@ def test_composite_objective_sums_and_requires_all():
     assert c.scope == Scope(frames=None, joints=(15, 20))
     with pytest.raises(ValueError):
         CompositeObjective([])
+
+
+def _walker(t=41, head_y=1.6, speed=0.05):
+    """Every joint on a vertical line over the pelvis (x = 0), walking along +z; the head at head_y."""
+    j = np.zeros((1, t, 22, 3))
+    j[..., 2] = (np.arange(t) * speed)[None, :, None]
+    j[..., 1] = np.linspace(0.0, head_y, 22)[None, None, :]
+    j[:, :, 15, 1] = head_y
+    return j
+
+
+def test_bar_clearance_hand_computed_depth():
+    from mic_sim.constraints import BarClearance
+
+    bar = BarClearance(height=1.0, radius=0.03, body_radius=0.10, head_radius=0.15)
+    j = _walker()
+    # Mid frame 20: the bar plane is z = 1.0 (the pelvis there); every point is on it (s = 0), so the
+    # side escape is 0.03 + r and the upward one y + r - 0.97: the head's min(1.6 + 0.15 - 0.97,
+    # 0.18) = 0.18 is the deepest. Frames whose |s| >= 0.03 + 0.15 are clear.
+    err = bar.error(torch.tensor(j))
+    assert float(err[0]) == pytest.approx(0.18, abs=1e-9)
+    dep = bar.depth(torch.tensor(j))[0].numpy()
+    s = np.abs(np.arange(41) * 0.05 - 1.0)
+    assert np.all(dep[s >= 0.18 + 1e-9] == 0)
+    assert dep[20, 15] == pytest.approx(0.18)
+    # the same body crouched below the bar's underside less the margins: clear everywhere
+    low = _walker(head_y=0.97 - 0.15 - 1e-3)
+    assert float(bar.error(torch.tensor(low))[0]) == 0.0
+    assert bool(bar.success(low)[0]) and not bool(bar.success(j)[0])
+
+
+def test_bar_clearance_gradient_ducks_or_steps_aside():
+    from mic_sim.constraints import BarClearance
+
+    bar = BarClearance(height=1.0, radius=0.03)
+    j = _walker(head_y=1.05)
+    j[:, :, 15, 2] += 0.12  # the head leans 12 cm ahead of the pelvis: sideways escape is shorter
+    x = torch.tensor(j, requires_grad=True)
+    bar.loss(x).backward()
+    g = x.grad[0, 20, 15]
+    # head at frame 20: s = 0.12, up = 1.05 + 0.15 - 0.97 = 0.23, side = 0.18 - 0.12 = 0.06 -> the loss
+    # pushes it further ahead (descent direction +z), not down
+    assert float(g[2]) < 0 and float(g[1]) == 0
+    j2 = _walker(head_y=1.0)  # a head 3 cm above the underside on the bar plane: duck
+    x2 = torch.tensor(j2, requires_grad=True)
+    bar.loss(x2).backward()
+    assert float(x2.grad[0, 20, 15, 1]) > 0
+
+
+def test_travel_direction_is_the_bar_policy():
+    from mic_sim.bench.tasks import bar_placement
+    from mic_sim.constraints import travel_direction
+
+    rng = np.random.default_rng(0)
+    j = np.cumsum(rng.normal(size=(60, 22, 3)) * 0.05, axis=0)
+    d = travel_direction(j[:, 0][:, [0, 2]], 60, hips_xz=j[30, 1, [0, 2]] - j[30, 2, [0, 2]])
+    _, _, yaw = bar_placement(j, 60)
+    # the bar runs along (cos yaw, sin yaw) = (-dz, dx)
+    assert np.allclose([np.cos(yaw), np.sin(yaw)], [-d[1], d[0]])

@@ -306,3 +306,14 @@ def test_sample_seeds_prefix_stable_and_distinct():
     assert len(set(b.tolist())) == 544 and b.min() >= 1 and b.max() < 2**31 - 1
     t = get_task("hsi1")
     assert [s.seed for s in t.samples(32)] == [s.seed for s in t.samples(128)][:32]
+
+
+def test_hsi2_bar_clearance_is_an_opt_in_objective():
+    plain = get_task("hsi2").samples(1)[0]
+    assert not any(c.name == "hsi2-bar-clearance" for c in plain.constraints)
+    opted = get_task("hsi2", bar_clearance=10.0, bar_margin=0.12).samples(1)[0]
+    bar = [c for c in opted.constraints if c.name == "hsi2-bar-clearance"]
+    assert len(bar) == 1 and bar[0].kind == "objective" and bar[0].weights == [10.0]
+    assert bar[0].parts[0].body_radius == 0.12
+    # C.Err and task success stay the reference's (head and feet terms only)
+    assert [type(c).__name__ for c in plain.constraints if c.kind == "objective"] == ["OverheadBarrier"]

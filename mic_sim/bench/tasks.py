@@ -38,6 +38,7 @@ import numpy as np
 
 from ..constraints import (
     AreaConstraint,
+    BarClearance,
     CompositeObjective,
     Constraint,
     FootSkatingCriterion,
@@ -53,6 +54,7 @@ from ..constraints import (
     as_lengths,
     relax_plane_goal,
     relax_segment_goal,
+    travel_direction,
 )
 from ..motion.skeleton import HEAD, MAX_FRAMES, PELVIS
 
@@ -287,12 +289,8 @@ def bar_placement(joints, length: int | None = None, half_window: int = 5) -> tu
     L = j.shape[0] if length is None else max(1, min(int(length), j.shape[0]))
     m = L // 2
     pel = j[:L, PELVIS][:, [0, 2]]
-    d = pel[min(L - 1, m + half_window)] - pel[max(0, m - half_window)]
-    if np.linalg.norm(d) < 1e-3:
-        d = pel[-1] - pel[0]
-    if np.linalg.norm(d) < 1e-3:  # no travel at all: across the body's facing, i.e. along the hips
-        hips = j[m, 1, [0, 2]] - j[m, 2, [0, 2]]
-        d = np.array([-hips[1], hips[0]])
+    # no travel at all: across the body's facing, i.e. along the hips
+    d = travel_direction(pel, L, half_window, hips_xz=j[m, 1, [0, 2]] - j[m, 2, [0, 2]])
     # the bar runs along (-dz, dx); Barrier.yaw is measured from +x towards +z
     return float(pel[m, 0]), float(pel[m, 1]), float(np.arctan2(d[0], -d[1]))
 
@@ -380,6 +378,11 @@ class Task:
     def scene_spec(self, targets: dict, row: dict) -> SceneSpec:
         raise NotImplementedError
 
+    def scene_objectives(self, targets: dict, length: int) -> list[ObjectiveConstraint]:
+        """Objectives the task's scene adds to every method's constraints (none by default: the task
+        objective already says what the scene asks). They are not part of C.Err or task success."""
+        return []
+
     # -- shared -------------------------------------------------------------------------------------
     def max_n(self, protocol: str = "default") -> int:
         return len(self.rows())
@@ -403,7 +406,8 @@ class Task:
             tg = self.targets(row, int(s))
             length = int(row["length"])
             obj = self.objective([tg], lengths=[length])
-            cons: list[Constraint] = [obj, SuccessCriterion(obj), self._skating()]
+            cons: list[Constraint] = [obj, *self.scene_objectives(tg, length), SuccessCriterion(obj),
+                                      self._skating()]
             spec = self.scene_spec(tg, row)
             if simulation:
                 # surrogate (task definition): the task objective plus soft foot skating, the two
@@ -543,6 +547,23 @@ class HSI2(Task):
         length = int(lengths[0]) if lengths is not None and len(targets) == 1 else None
         t = targets[0]
         return OverheadBarrier(t["head_high"], t["head_low"], t["foot_max"], tol=TOL, length=length)
+
+    def __init__(self, *args, bar_clearance: float = 0.0, bar_margin: float = 0.10, **kwargs):
+        """``bar_clearance`` > 0 adds :class:`BarClearance` (body balls of ``bar_margin``) with that
+        weight to every method's constraints (our addition; off by default, see ``scene_objectives``)."""
+        super().__init__(*args, **kwargs)
+        self.bar_clearance, self.bar_margin = float(bar_clearance), float(bar_margin)
+
+    def scene_objectives(self, targets, length):
+        # The bar stands where the motion's own mid-frame pelvis is, so the reference's head and feet
+        # terms do not ask the body to travel under it: every HSI-2 motion of every row collides.
+        # Off by default: at weight 10 MIC's references cleared the bar on most samples, but the
+        # tracked bodies still touched it and C.Err rose past the task tolerance (docs/ARCHITECTURE.md).
+        if self.bar_clearance <= 0:
+            return []
+        bar = BarClearance(BAR_HEIGHT, BAR_RADIUS, body_radius=self.bar_margin,
+                           head_radius=self.bar_margin + 0.05)
+        return [CompositeObjective([bar], [self.bar_clearance], name=bar.name)]
 
     def scene_spec(self, targets, row):
         pel = np.asarray(row.get("pelvis_xz", [[0, 0], [0, 1], [0, 2]]), dtype=np.float64)

@@ -307,6 +307,91 @@ class KeyframePositions(ObjectiveConstraint):
         return (self.distances(joints, lengths) < self.tol).all(dim=1)
 
 
+def travel_direction(pelvis_xz, length: int, half_window: int = 5, hips_xz=None) -> np.ndarray:
+    """Unit floor-plane travel direction ``(2,)`` (x, z) of one motion at its mid frame L//2: the pelvis
+    displacement over frames L//2 +- ``half_window``; if that is under 1 mm, the whole clip's; if that
+    too, the normal of the hip axis ``hips_xz`` (left hip minus right hip at L//2). The HSI-2 bar lies
+    across this direction (``mic_sim.bench.tasks.bar_placement`` is built on it)."""
+    pel = np.asarray(pelvis_xz, dtype=np.float64)
+    L = max(1, min(int(length), len(pel)))
+    m = L // 2
+    d = pel[min(L - 1, m + half_window)] - pel[max(0, m - half_window)]
+    if np.linalg.norm(d) < 1e-3:
+        d = pel[L - 1] - pel[0]
+    if np.linalg.norm(d) < 1e-3:
+        h = np.array([1.0, 0.0]) if hips_xz is None else np.asarray(hips_xz, dtype=np.float64)
+        d = np.array([-h[1], h[0]])
+    n = np.linalg.norm(d)
+    return d / n if n > 0 else np.array([0.0, 1.0])
+
+
+class BarClearance(ObjectiveConstraint):
+    """HSI-2 scene surrogate (our addition, not ProgMoGen's or the paper's): pass *under* the bar.
+
+    The bar of our HSI-2 scene (``mic_sim.bench.tasks``) lies at height ``height`` (radius
+    ``radius``) through the motion's own pelvis (x, z) at L//2, across its direction of travel there
+    (:func:`travel_direction`, held fixed for the gradient; the bar's centre moves with the pelvis).
+    Body points are the 22 joints and the 21 bone midpoints, each a ball of ``body_radius`` (the
+    head ``head_radius``: our humanoid's head sphere sits 5 cm above the head joint). A point whose
+    ball reaches above the bar's underside while horizontally over the bar is in the slab the bar
+    sweeps upwards; its depth is how far it must move to leave it, down or sideways:
+
+        depth = min(relu(y + r - (height - radius)), relu(radius + r - |s|)),
+
+    s = the point's horizontal distance from the bar's vertical plane. The bar's 3 m length is taken
+    as infinite (bodies stay within about 1 m of their pelvis). loss = mean over the motion's frames
+    of the summed depth; error = the largest depth (m); success iff error < tol.
+    """
+
+    def __init__(self, height: float = 1.0, radius: float = 0.03, body_radius: float = 0.10,
+                 head_radius: float = 0.15, tol: float = 0.01, half_window: int = 5,
+                 name: str = "hsi2-bar-clearance"):
+        self.height, self.radius = float(height), float(radius)
+        self.body_radius, self.head_radius = float(body_radius), float(head_radius)
+        self.tol, self.half_window, self.name = float(tol), int(half_window), name
+
+    @property
+    def scope(self) -> Scope:
+        return Scope(frames=None, joints=None)
+
+    def depth(self, joints, lengths=None):
+        """Per frame and point depths ``(N, T, 43)`` (0 on padding frames)."""
+        import torch
+
+        from ..motion.skeleton import PARENTS, PELVIS
+
+        j = _check(joints)
+        n, t = j.shape[:2]
+        lens = as_lengths_torch(lengths, n, t, j.device)
+        par = list(PARENTS[1:])
+        pts = torch.cat([j, 0.5 * (j[:, :, 1:] + j[:, :, par])], dim=2)  # (N, T, 43, 3)
+        r = torch.full((pts.shape[2],), self.body_radius, dtype=j.dtype, device=j.device)
+        r[HEAD] = self.head_radius
+        pel = j[:, :, PELVIS][..., [0, 2]].detach().cpu().numpy()
+        hips = (j[:, :, 1] - j[:, :, 2])[..., [0, 2]].detach().cpu().numpy()
+        lens_np = lens.cpu().numpy()
+        d = np.stack([travel_direction(pel[i], int(lens_np[i]), self.half_window,
+                                       hips[i, int(lens_np[i]) // 2]) for i in range(n)])
+        d = torch.as_tensor(d, dtype=j.dtype, device=j.device)
+        centre = _gather(j, lens // 2, PELVIS)[:, [0, 2]]  # (N, 2), with its gradient
+        s = ((pts[..., [0, 2]] - centre[:, None, None]) * d[:, None, None]).sum(-1)
+        up = torch.relu(pts[..., 1] + r - (self.height - self.radius))
+        side = torch.relu(self.radius + r - s.abs())
+        depth = torch.minimum(up, side)
+        return depth * _frame_mask(lens, t, False, j)[..., None]
+
+    def loss(self, joints, lengths=None):
+        dep = self.depth(joints, lengths)
+        lens = as_lengths_torch(lengths, dep.shape[0], dep.shape[1], dep.device)
+        return dep.sum(dim=(1, 2)) / lens.to(dep.dtype)
+
+    def error(self, joints, lengths=None):
+        return self.depth(joints, lengths).amax(dim=(1, 2))
+
+    def success_torch(self, joints, lengths=None):
+        return self.error(joints, lengths) < self.tol
+
+
 class CompositeObjective(ObjectiveConstraint):
     """Weighted sum of objectives: loss = sum_k w_k loss_k, error = sum_k w_k error_k, success = all.
 
