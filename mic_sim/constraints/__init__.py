@@ -49,7 +49,7 @@ __all__ = [
     "SimulationCheckCriterion", "SoftFootSkating", "SoftZoneEntries", "SuccessCriterion",
     "ZoneEntryCriterion", "constraint_kinds", "apply_rigid", "fit_vertical_plane", "goal_rigid_transform",
     "plane_rigid_transform", "relax_plane_goal", "relax_segment_goal", "relaxed_segment_goal",
-    "AreaConstraint", "BarClearance", "CompositeObjective", "KeyframeHeight", "KeyframePositions", "OverheadBarrier",
-    "PlaneConstraint",
-    "keyframe_indices", "resolve_keyframes", "travel_direction", "foot_skating_flags", "foot_skating_ratio", "zone_entries",
+    "AreaConstraint", "BarClearance", "CompositeObjective", "KeyframeHeight", "KeyframePositions",
+    "OverheadBarrier", "PlaneConstraint", "keyframe_indices", "resolve_keyframes", "travel_direction",
+    "foot_skating_flags", "foot_skating_ratio", "zone_entries",
 ]
