@@ -129,3 +129,56 @@ def test_a_nearly_straight_elbow_does_not_twist_the_upper_arm():
             assert np.allclose(out, S)
     legs = BEND_TWIST[1]
     assert (legs[2], legs[3]) == (0.0, 25.0)
+
+
+def _kernel_or_skip():
+    from mic_sim.sim import retarget_kernels
+
+    if not retarget_kernels.AVAILABLE:
+        pytest.skip("numba is not installed: retargeting runs the numpy path only")
+    return retarget_kernels
+
+
+def test_compiled_kernels_equal_the_numpy_path(monkeypatch):
+    """The numba chain / Euler / FK kernels reproduce the numpy statement of the method to 1e-9 on
+    real clips, the same with 3 cm of joint noise (noisy bend planes, flipped swings) and a squat."""
+    _kernel_or_skip()
+    from mic_sim.sim import retarget as R
+
+    hm = build_humanoid()
+    rng = np.random.default_rng(3)
+    motions = [squat(30, depth=1.2)]
+    if FIXTURE.is_file():
+        z = np.load(FIXTURE)
+        clips = [z[k].astype(np.float64) for k in z.files if k.startswith("joints_")][:4]
+        motions += clips + [c + 0.03 * rng.normal(size=c.shape) for c in clips]
+    else:
+        motions.append(squat(30) + 0.03 * rng.normal(size=(30, 22, 3)))
+    monkeypatch.setattr(R, "USE_KERNELS", True)
+    fast = R.retarget_many(motions, hm.joint_range)
+    monkeypatch.setattr(R, "USE_KERNELS", False)
+    ref = R.retarget_many(motions, hm.joint_range)
+    for a, b in zip(fast, ref):
+        for field in ("angles", "root_quat", "positions", "rotations", "range_violation"):
+            np.testing.assert_allclose(getattr(a, field), getattr(b, field), atol=1e-9, err_msg=field)
+
+
+def test_compiled_kabsch_equals_svd_also_for_coplanar_vectors():
+    """Horn's quaternion solution in the kernel equals the SVD Kabsch rotation, including the
+    pelvis's case of three nearly coplanar child offsets (a rank-2 correlation matrix)."""
+    K = _kernel_or_skip()
+    from scipy.spatial.transform import Rotation
+
+    from mic_sim.sim.retarget import _kabsch
+
+    rng = np.random.default_rng(0)
+    for trial in range(50):
+        rest = rng.normal(size=(3, 3))
+        if trial % 2:
+            rest[:, 2] = 0.0  # coplanar (through the origin): H has rank 2
+        rot = Rotation.random(random_state=trial).as_matrix()
+        data = rest @ rot.T + 0.02 * rng.normal(size=(3, 3))
+        want = _kabsch(rest, data[None])[0]
+        got = np.array(K._kabsch(rest, data, 3)).reshape(3, 3)
+        np.testing.assert_allclose(got, want, atol=1e-10)
+        np.testing.assert_allclose(got @ got.T, np.eye(3), atol=1e-12)

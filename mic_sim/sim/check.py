@@ -435,9 +435,9 @@ class SimulationCheck:
             yield i, res
 
     def _retarget(self, motions: list, joint_range: np.ndarray) -> list[Retargeted]:
-        """:func:`retarget_many` in ``nthread`` interleaved chunks on a thread pool: numpy releases
-        the GIL inside its array operations, so the chunks overlap (1.2-1.5x on 2 cores for 16 x 196
-        frames); small batches stay serial."""
+        """:func:`retarget_many` in ``nthread`` interleaved chunks on a thread pool: the compiled
+        kernels (and numpy's array operations) release the GIL, so the chunks overlap; small batches
+        stay serial."""
         chunks = min(self.nthread, len(motions) // 4)
         if chunks < 2:
             return retarget_many(motions, joint_range)

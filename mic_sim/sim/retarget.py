@@ -19,12 +19,15 @@ parent's frame, so FK of the retargeted qpos reproduces a rigid skeleton exactly
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from mic_sim.motion import skeleton as sk
+from mic_sim.sim import retarget_kernels as K
 from mic_sim.sim.frames import to_mujoco
 from mic_sim.sim.humanoid import (
     AXIS_ORDER,
@@ -250,7 +253,8 @@ def retarget(joints: np.ndarray, joint_range: np.ndarray, offsets: np.ndarray | 
 
 
 def retarget_many(motions: list, joint_range: np.ndarray, shapes: list | None = None) -> list[Retargeted]:
-    """Retarget several motions ``(T_i,22,3)`` (motion coords) in one vectorised pass over all frames."""
+    """Retarget several motions ``(T_i,22,3)`` (motion coords) in one pass over all frames: the
+    compiled kernels (:mod:`retarget_kernels`) when numba is installed, else vectorised numpy."""
     Ps = [to_mujoco(np.asarray(x, dtype=np.float64)) for x in motions]
     lens = [len(P) for P in Ps]
     bounds = np.concatenate([[0], np.cumsum(lens)])
@@ -264,8 +268,40 @@ def retarget_many(motions: list, joint_range: np.ndarray, shapes: list | None = 
         offs.append(o)
         soles.append(so)
     P = np.concatenate(Ps)
-    T = P.shape[0]
     OFF = np.concatenate([np.broadcast_to(o, (n, 22, 3)) for o, n in zip(offs, lens)])
+    if USE_KERNELS:
+        tables = _kernel_tables()
+        Rw = K.chain_frames(P, OFF, *tables["chain"])
+        angles = K.local_euler(Rw, *tables["euler"])
+    else:
+        Rw = _chain_numpy(P, OFF)
+        angles = _local_angles(Rw)
+    quat = Rotation.from_matrix(Rw[:, 0]).as_quat()[:, [3, 0, 1, 2]]
+    for s0, s1 in zip(bounds[:-1], bounds[1:]):
+        a = np.unwrap(angles[s0:s1], axis=0)
+        # Keep each trajectory's first frame in (-pi, pi] after unwrapping.
+        angles[s0:s1] = a - 2 * np.pi * np.round(a[:1] / (2 * np.pi))
+        q = quat[s0:s1]
+        sign = np.sign(np.sum(q[1:] * q[:-1], axis=-1))
+        quat[s0:s1] = q * np.concatenate([[1.0], np.cumprod(np.where(sign == 0, 1.0, sign))])[:, None]
+    lo, hi = joint_range[None, ..., 0], joint_range[None, ..., 1]
+    viol = np.maximum(angles - hi, lo - angles).max(axis=(1, 2)).clip(min=0.0)
+    angles = np.clip(angles, lo, hi)
+    if USE_KERNELS:
+        positions, rotations = K.fk_frames(P[:, 0], Rw[:, 0], angles, OFF, *_kernel_tables()["fk"])
+    else:
+        positions, rotations = fk(P[:, 0], Rw[:, 0], angles, OFF)
+    out = []
+    for k, (s0, s1) in enumerate(zip(bounds[:-1], bounds[1:])):
+        out.append(Retargeted(root_pos=P[s0:s1, 0].copy(), root_quat=quat[s0:s1], angles=angles[s0:s1],
+                              offsets=offs[k], sole_depth=soles[k], rotations=rotations[s0:s1],
+                              positions=positions[s0:s1], range_violation=viol[s0:s1]))
+    return out
+
+
+def _chain_numpy(P: np.ndarray, OFF: np.ndarray) -> np.ndarray:
+    """World rotations ``(T,22,3,3)`` of every body (the chain of ``retarget_many``, in numpy)."""
+    T = P.shape[0]
     Rw = np.zeros((T, 22, 3, 3))
     pos = np.zeros((T, 22, 3))
     pos[:, 0] = P[:, 0]
@@ -304,30 +340,62 @@ def retarget_many(motions: list, joint_range: np.ndarray, shapes: list | None = 
             if j in BEND_TWIST:
                 g, sign, none_deg, full_deg = BEND_TWIST[j]
                 Rw[:, j] = _bend_twist(Rw[:, j], v, P[:, g] - P[:, c], sign, none_deg, full_deg)
-    angles = np.zeros((T, len(HINGE_BODIES), 3))
+    return Rw
+
+
+def _local_angles(Rw: np.ndarray) -> np.ndarray:
+    """Hinge angles ``(T,16,3)``: each body's rotation relative to its parent, as intrinsic Euler."""
+    angles = np.zeros((Rw.shape[0], len(HINGE_BODIES), 3))
     hb = np.array(HINGE_BODIES)
     local = np.swapaxes(Rw[:, [sk.PARENTS[j] for j in HINGE_BODIES]], -1, -2) @ Rw[:, hb]  # (T,16,3,3)
     for order in sorted({AXIS_ORDER[j] for j in HINGE_BODIES}):  # one vectorised call per axis order
         cols = [b for b, j in enumerate(HINGE_BODIES) if AXIS_ORDER[j] == order]
         angles[:, cols] = intrinsic_euler(local[:, cols], order)
-    quat = Rotation.from_matrix(Rw[:, 0]).as_quat()[:, [3, 0, 1, 2]]
-    for s0, s1 in zip(bounds[:-1], bounds[1:]):
-        a = np.unwrap(angles[s0:s1], axis=0)
-        # Keep each trajectory's first frame in (-pi, pi] after unwrapping.
-        angles[s0:s1] = a - 2 * np.pi * np.round(a[:1] / (2 * np.pi))
-        q = quat[s0:s1]
-        sign = np.sign(np.sum(q[1:] * q[:-1], axis=-1))
-        quat[s0:s1] = q * np.concatenate([[1.0], np.cumprod(np.where(sign == 0, 1.0, sign))])[:, None]
-    lo, hi = joint_range[None, ..., 0], joint_range[None, ..., 1]
-    viol = np.maximum(angles - hi, lo - angles).max(axis=(1, 2)).clip(min=0.0)
-    angles = np.clip(angles, lo, hi)
-    positions, rotations = fk(P[:, 0], Rw[:, 0], angles, OFF)
-    out = []
-    for k, (s0, s1) in enumerate(zip(bounds[:-1], bounds[1:])):
-        out.append(Retargeted(root_pos=P[s0:s1, 0].copy(), root_quat=quat[s0:s1], angles=angles[s0:s1],
-                              offsets=offs[k], sole_depth=soles[k], rotations=rotations[s0:s1],
-                              positions=positions[s0:s1], range_violation=viol[s0:s1]))
-    return out
+    return angles
+
+
+# The compiled path (retarget_kernels.py) when numba is installed; MIC_SIM_NUMPY_RETARGET=1 forces the
+# numpy path (the reference the kernels are tested against).
+USE_KERNELS = K.AVAILABLE and os.environ.get("MIC_SIM_NUMPY_RETARGET", "") in ("", "0")
+
+
+@lru_cache(maxsize=1)
+def _kernel_tables() -> dict:
+    """The skeleton's tables as int / float arrays for the kernels (built once)."""
+    parents = np.array(sk.PARENTS, dtype=np.int64)
+    kind = np.full(22, -1, dtype=np.int64)
+    child = np.full(22, -1, dtype=np.int64)
+    aim = np.full(22, -1, dtype=np.int64)
+    multi = np.full((22, 3), -1, dtype=np.int64)
+    bend_g = np.full(22, -1, dtype=np.int64)
+    bend_sign, bend_lo, bend_hi = np.zeros(22), np.zeros(22), np.ones(22)
+    for j in BODY_JOINTS:
+        if j in MULTI_CHILD:
+            kind[j] = 0
+            multi[j, :len(MULTI_CHILD[j])] = MULTI_CHILD[j]
+            continue
+        kind[j] = 1 if j in (7, 8) else 2
+        child[j] = SINGLE_CHILD[j]
+        aim[j] = LONG_AIM.get(j, -1)
+        if j in BEND_TWIST:
+            g, sign, none_deg, full_deg = BEND_TWIST[j]
+            bend_g[j], bend_sign[j] = g, sign
+            bend_lo[j], bend_hi[j] = np.sin(np.deg2rad(none_deg)), np.sin(np.deg2rad(full_deg))
+    hinge = np.array(HINGE_BODIES, dtype=np.int64)
+    ax = np.zeros((len(HINGE_BODIES), 4), dtype=np.int64)
+    orders = np.zeros((len(HINGE_BODIES), 3), dtype=np.int64)
+    body_of = np.full(22, -1, dtype=np.int64)
+    for b, j in enumerate(HINGE_BODIES):
+        i, jj, k = ("xyz".index(a) for a in AXIS_ORDER[j])
+        ax[b] = (i, jj, k, 1 if (jj - i) % 3 == 1 else -1)
+        orders[b] = (i, jj, k)
+        body_of[j] = b
+    return {
+        "chain": (parents, np.array(BODY_JOINTS, dtype=np.int64), kind, child, aim, bend_g, bend_sign,
+                  bend_lo, bend_hi, multi),
+        "euler": (hinge, parents, ax),
+        "fk": (parents, body_of, orders),
+    }
 
 
 def assemble_qpos(
