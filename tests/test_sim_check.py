@@ -212,3 +212,23 @@ def test_support_depths_are_the_model_geoms_and_soles_end_at_the_toe_joint(check
         assert np.allclose(np.sort(corners[k, :, 0]), [c[0] - h[0]] * 2 + [off[toe][0]] * 2)
         assert np.allclose(corners[k, :, 2], -(0.08, 0.09)[k])
         assert np.allclose(np.sort(corners[k, :, 1]), [-h[1]] * 2 + [h[1]] * 2)
+
+
+def test_upsample_kernel_is_bitwise_the_numpy_interpolation():
+    """The compiled setpoint interpolation writes exactly (bit for bit) what the numpy expression
+    X0 (1 - w) + X1 w gives, into a strided view of a wider control array."""
+    from mic_sim.sim import check as C
+    from mic_sim.sim import kernels
+
+    if not kernels.AVAILABLE:
+        pytest.skip("numba is not installed")
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(3, 17, 6))
+    k = 5
+    w = (np.arange(1, k + 1) / k)[:, None]
+    want = (X[:, :-1, None] * (1.0 - w) + X[:, 1:, None] * w).reshape(3, 16 * k, 6)
+    control = np.zeros((3, 16 * k, 20))
+    C._upsample_into(control, np.arange(2, 20, 3), X, k)
+    assert np.array_equal(control[..., 2:20:3], want)
+    assert not control[..., 0].any() and not control[..., 3].any()  # nothing else written
+    assert np.array_equal(C._upsample(X, k), want)

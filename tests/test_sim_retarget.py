@@ -132,11 +132,11 @@ def test_a_nearly_straight_elbow_does_not_twist_the_upper_arm():
 
 
 def _kernel_or_skip():
-    from mic_sim.sim import retarget_kernels
+    from mic_sim.sim import kernels
 
-    if not retarget_kernels.AVAILABLE:
+    if not kernels.AVAILABLE:
         pytest.skip("numba is not installed: retargeting runs the numpy path only")
-    return retarget_kernels
+    return kernels
 
 
 def test_compiled_kernels_equal_the_numpy_path(monkeypatch):

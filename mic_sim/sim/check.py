@@ -38,6 +38,7 @@ import numpy as np
 from scipy.ndimage import uniform_filter1d
 
 from mic_sim.motion import skeleton as sk
+from mic_sim.sim import kernels
 from mic_sim.sim.frames import to_motion
 from mic_sim.sim.humanoid import (
     BODY_JOINTS,
@@ -170,12 +171,31 @@ def _angular_velocity(R: np.ndarray, fps: float) -> np.ndarray:
     return d / span[:, None]
 
 
-def _upsample(X: np.ndarray, k: int) -> np.ndarray:
+def _upsample(X: np.ndarray, k: int, out: np.ndarray | None = None) -> np.ndarray:
     """Per-step setpoints ``(n, (T-1) k, d)`` of per-frame ``X (n, T, d)``: linear interpolation at
-    the END of each physics step (step s of frame f ends at t = f + (s+1)/k frames)."""
+    the END of each physics step (step s of frame f ends at t = f + (s+1)/k frames). Written into
+    ``out`` (e.g. a strided view of the control array) when given, without temporaries of that size."""
     w = (np.arange(1, k + 1) / k)[:, None]
     n, T, d = X.shape
-    return (X[:, :-1, None] * (1.0 - w) + X[:, 1:, None] * w).reshape(n, (T - 1) * k, d)
+    if out is None:
+        out = np.empty((n, (T - 1) * k, d))
+    if kernels.AVAILABLE and X.dtype == np.float64 and out.dtype == np.float64:
+        kernels.upsample_into(out, X, k)
+        return out
+    v = out.view()
+    v.shape = (n, T - 1, k, d)  # raises rather than silently writing into a copy
+    np.multiply(X[:, :-1, None], 1.0 - w, out=v)
+    v += X[:, 1:, None] * w
+    return out
+
+
+def _upsample_into(a: np.ndarray, idx, X: np.ndarray, k: int) -> None:
+    """``a[..., idx] = _upsample(X, k)``, written in place when ``idx`` is evenly spaced."""
+    cols = _columns(idx)
+    if isinstance(cols, slice):
+        _upsample(X, k, out=a[..., cols])
+    else:
+        a[..., cols] = _upsample(X, k)
 
 
 def _columns(idx) -> slice | np.ndarray:
@@ -495,14 +515,14 @@ class SimulationCheck:
         control = np.zeros((n, nstep, width))
         ctrl = control[..., :m.nu]
         jc = hm.joint_ctrl.ravel()
-        ctrl[..., _columns(jc)] = _upsample(ang, k)
-        ctrl[..., _columns(jc + 1)] = _upsample(angv, k)
+        _upsample_into(ctrl, jc, ang, k)
+        _upsample_into(ctrl, jc + 1, angv, k)
         if self.feedforward:
             ff = self._feedforward(hm, rets, Ls, Tm, ang, angv, rpos, rquat, rvel, romg)
-            ctrl[..., _columns(jc + 2)] = _upsample(ff, k)
+            _upsample_into(ctrl, jc + 2, ff, k)
         m_pos = control[..., m.nu + m.neq:m.nu + m.neq + 3]
         m_quat = control[..., m.nu + m.neq + 3:]
-        m_pos[:] = _upsample(rpos, k)
+        _upsample(rpos, k, out=m_pos)
         q = _upsample(rquat, k)
         q /= np.linalg.norm(q, axis=-1, keepdims=True)
         m_quat[:] = q

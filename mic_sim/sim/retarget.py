@@ -27,7 +27,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from mic_sim.motion import skeleton as sk
-from mic_sim.sim import retarget_kernels as K
+from mic_sim.sim import kernels as K
 from mic_sim.sim.frames import to_mujoco
 from mic_sim.sim.humanoid import (
     AXIS_ORDER,
@@ -254,7 +254,7 @@ def retarget(joints: np.ndarray, joint_range: np.ndarray, offsets: np.ndarray | 
 
 def retarget_many(motions: list, joint_range: np.ndarray, shapes: list | None = None) -> list[Retargeted]:
     """Retarget several motions ``(T_i,22,3)`` (motion coords) in one pass over all frames: the
-    compiled kernels (:mod:`retarget_kernels`) when numba is installed, else vectorised numpy."""
+    compiled kernels (:mod:`kernels`) when numba is installed, else vectorised numpy."""
     Ps = [to_mujoco(np.asarray(x, dtype=np.float64)) for x in motions]
     lens = [len(P) for P in Ps]
     bounds = np.concatenate([[0], np.cumsum(lens)])
@@ -354,7 +354,7 @@ def _local_angles(Rw: np.ndarray) -> np.ndarray:
     return angles
 
 
-# The compiled path (retarget_kernels.py) when numba is installed; MIC_SIM_NUMPY_RETARGET=1 forces the
+# The compiled path (kernels.py) when numba is installed; MIC_SIM_NUMPY_RETARGET=1 forces the
 # numpy path (the reference the kernels are tested against).
 USE_KERNELS = K.AVAILABLE and os.environ.get("MIC_SIM_NUMPY_RETARGET", "") in ("", "0")
 

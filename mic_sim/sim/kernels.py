@@ -1,5 +1,5 @@
-"""Compiled (numba) per-frame kernels of :mod:`mic_sim.sim.retarget`: the joint chain, the hinge
-angles and FK.
+"""Compiled (numba) per-frame kernels of the simulation check: retargeting's joint chain, hinge
+angles and FK (:mod:`mic_sim.sim.retarget`), and the per-step control setpoints (``check._upsample``).
 
 ``retarget.py`` states the method in vectorised numpy; these kernels do the same arithmetic frame by
 frame in compiled loops, because per frame the work is a few hundred flops on 3x3 matrices and numpy
@@ -339,3 +339,19 @@ def fk_frames(root_pos, root_rot, angles, OFF, parents, body_of, orders):
             else:
                 _store(R[t, j], Rp)
     return p, R
+
+
+@njit(**_JIT)
+def upsample_into(out, X, k):
+    """``check._upsample``: out[n, f*k + s, c] = X[n, f, c] (1 - w_s) + X[n, f+1, c] w_s with
+    w_s = (s+1)/k, the same operations in the same order (bit for bit), in one pass over ``out``
+    (a strided view of the control array)."""
+    n, T, d = X.shape
+    for s in range(k):
+        w = (s + 1) / k
+        u = 1.0 - w
+        for b in range(n):
+            for f in range(T - 1):
+                row = f * k + s
+                for c in range(d):
+                    out[b, row, c] = X[b, f, c] * u + X[b, f + 1, c] * w
