@@ -101,3 +101,22 @@ def test_collision_extent_is_reported(walk):
     depth = res.diagnostics["penetration:barrier"]
     expected = depth[1:].mean() / OPEN.collision_depth
     assert stats["collision_extent:barrier"] == pytest.approx(expected, rel=1e-5)
+
+
+def test_a_wall_behind_the_plane_lets_the_touching_hand_rest_on_it():
+    """GEO-1's wall: a left wrist exactly on the task plane puts the hand sphere and the forearm's end
+    cap through a wall on that plane; with the wall 5 cm behind it and the left hand exempt the same
+    pose passes, while a wall through the torso still stops the body."""
+    x = squat(30, depth=0.05)
+    wrist_x = float(x[:, 20, 0].max())  # left wrist (motion coords: +x is the body's left)
+    plane = (-1.0, 0.0, 0.0, wrist_x)  # -x + wrist_x = 0: the wall x = wrist_x, pelvis on the +side
+    on_plane = SimulationCheck(scene=Wall(plane=plane), calibration=OPEN)(x[None])[0]
+    assert on_plane.reason == "collision:wall", on_plane.reason
+    touching = Wall(plane=plane, offset=0.05, exempt=("g_hand_l",))
+    res = SimulationCheck(scene=touching, calibration=OPEN)(x[None])[0]
+    assert res.reason == "ok", res.reason
+    through = Wall(plane=(-1.0, 0.0, 0.0, 0.05), offset=0.05, exempt=("g_hand_l",))
+    res = SimulationCheck(scene=through, calibration=OPEN)(x[None])[0]
+    assert res.reason == "collision:wall", res.reason
+    with pytest.raises(ValueError, match="no geom"):
+        SimulationCheck(scene=Wall(plane=plane, exempt=("g_nope",)), calibration=OPEN)(x[None])

@@ -317,3 +317,16 @@ def test_hsi2_bar_clearance_is_an_opt_in_objective():
     assert bar[0].parts[0].body_radius == 0.12
     # C.Err and task success stay the reference's (head and feet terms only)
     assert [type(c).__name__ for c in plain.constraints if c.kind == "objective"] == ["OverheadBarrier"]
+
+
+def test_geo1_wall_scene_and_revision_in_the_cell_hash():
+    from mic_sim.bench.grid import BenchConfig
+    from mic_sim.bench.tasks import WALL_OFFSET
+
+    s = get_task("geo1").samples(1)[0]
+    assert s.scene.kind == "wall" and s.scene.params["offset"] == WALL_OFFSET == 0.05
+    assert s.scene.params["exempt"] == ["g_hand_l"]
+    cfg = BenchConfig(protocol="cpu")
+    assert cfg.cell_config("GEO-1", "mic")["task_revision"] == 2
+    # revision 1 adds nothing, so the cells of the other tasks keep their hashes
+    assert "task_revision" not in cfg.cell_config("HSI-3", "mic")

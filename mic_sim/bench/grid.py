@@ -204,6 +204,13 @@ def prior_fingerprint(prior: str) -> str:
     return _file_sha(str(path.resolve()), st.st_size, st.st_mtime_ns)
 
 
+def task_revision(task: str) -> int:
+    """The task definition's revision (``mic_sim.bench.tasks.Task.revision``) for a grid task id."""
+    from .tasks import get_task
+
+    return int(get_task(task).revision)
+
+
 def sim_fingerprint() -> str:
     """Hash (12 hex) of the simulation check's shipped calibration (every threshold and bound). It
     enters every cell's hash like the prior's: the Pass column and MIC's criterion depend on it, so a
@@ -311,7 +318,7 @@ class BenchConfig:
         draws its per-sample seeds without replacement), so a cell reads its sample as
         ``task.samples(config["n_samples"], config["seed"])[cell.sample]``.
         """
-        return {
+        out = {
             "task": task,
             "method": method,
             "n_samples": self.n_samples(task),
@@ -326,6 +333,10 @@ class BenchConfig:
             "task_config": self.task_configs.get(task, {}),
             "extra": self.extra,
         }
+        revision = task_revision(task)
+        if revision != 1:  # absent for revision 1, so the cells stored before revisions stay valid
+            out["task_revision"] = revision
+        return out
 
     def to_dict(self) -> dict:
         out = asdict(self)

@@ -21,7 +21,8 @@ Scene policies (for the simulation check; built lazily with ``mic_sim.sim.scenes
   So the body must actually pass under it: a motion that crouches in place stands in the bar at
   frames 0 and L-1.
 - HSI-3: the area |x| < 1, |z| < 1 (leaving it is judged on the simulated body).
-- GEO-1: a physical wall on the target plane; the body stays on its first-frame pelvis side.
+- GEO-1: a physical wall ``WALL_OFFSET`` (5 cm) behind the target plane, on the far side from the
+  first-frame pelvis; it does not stop the left hand (the touching hand: its depth is the task's C.Err).
 - HOI-1: a 1 kg object on a support at p0, grasped by the left hand, to be delivered within 10 cm of p1.
 """
 
@@ -68,6 +69,7 @@ OPEN_SET_N = 32
 OPEN_SET_POOL = 128
 OPEN_SET_MIN_LENGTH = 60
 TOL = 0.05  # m, success threshold of every task
+WALL_OFFSET = TOL  # GEO-1: the solid wall behind the wrist's target plane (see GEO1.scene_spec)
 BAR_HEIGHT = 1.0
 BAR_LENGTH = 3.0
 BAR_RADIUS = 0.03
@@ -262,7 +264,8 @@ class SceneSpec:
         if self.kind == "area":
             return S.Area(hx=p["hx"], hz=p["hz"], cx=p["cx"], cz=p["cz"])
         if self.kind == "wall":
-            return S.Wall(plane=tuple(float(v) for v in p["plane"]))
+            return S.Wall(plane=tuple(float(v) for v in p["plane"]), offset=float(p.get("offset", 0.0)),
+                          exempt=tuple(p.get("exempt", ())))
         if self.kind == "object":
             return S.CarriedObject(
                 p0=tuple(p["p0"]), p1=tuple(p["p1"]), mass=p["mass"], tolerance=p["tolerance"]
@@ -343,6 +346,9 @@ class Task:
     scenario = "open-set"
     default_n = OPEN_SET_N
     relaxable = False
+    # Bumped when a task's definition changes what its cells compute (scene, constraints): it enters
+    # the benchmark cells' hash (from 2 on), so stored cells of the old definition are recomputed.
+    revision = 1
 
     def __init__(
         self,
@@ -603,6 +609,7 @@ class GEO1(Task):
     """Left wrist on a vertical wall on every frame; one wall per sample (r ~ U[0,3), angle ~ U[0,2pi))."""
 
     name, title, relaxable = "geo1", "left wrist on a wall", True
+    revision = 2  # 2: the wall stands WALL_OFFSET behind the plane and lets the left hand touch it
 
     def targets(self, row, sample_seed):
         return {"plane": reference_wall(sample_seed)}
@@ -612,7 +619,12 @@ class GEO1(Task):
         return PlaneConstraint(p[0] if len(targets) == 1 else p, tol=TOL, all_frames=self.all_frames)
 
     def scene_spec(self, targets, row):
-        return SceneSpec("wall", {"plane": [float(v) for v in targets["plane"]]})
+        # The plane is where the wrist JOINT goes; a touching hand's surface lies beyond it (the hand
+        # sphere sits 6 cm past the wrist, the forearm's end cap 4 cm around it), so the solid wall
+        # stands the task's tolerance behind the plane and does not stop the left hand itself, whose
+        # depth the task's C.Err judges on the tracked body. Every other part collides as before.
+        return SceneSpec("wall", {"plane": [float(v) for v in targets["plane"]], "offset": WALL_OFFSET,
+                                  "exempt": ["g_hand_l"]})
 
     def relax(self, joints, lengths, samples):
         j = as_joints_batch(joints)

@@ -122,6 +122,11 @@ class Wall:
     plane: tuple[float, float, float, float] = (0.0, 0.0, 1.0, -1.0)
     side: int | None = None
     name: str = "wall"
+    # the solid surface stands this far (m) behind the plane, away from the allowed side
+    offset: float = 0.0
+    # humanoid geoms the wall does not stop (a hand that is meant to touch it; its depth is then
+    # the task's to judge): they get collision bit 16, which the wall (contype 8) does not match
+    exempt: tuple[str, ...] = ()
 
     def resolve(self, joints: np.ndarray) -> Wall:
         if self.side is not None:
@@ -138,7 +143,7 @@ class Wall:
         if norm < 1e-9:
             raise ValueError(f"Wall plane {self.plane} has no normal")
         side = 1 if self.side is None else int(np.sign(self.side) or 1)
-        point = -D * n / norm**2  # the plane's point closest to the origin
+        point = -D * n / norm**2 - side * self.offset * n / norm  # closest to the origin, offset
         quat = np.zeros(4)
         mujoco.mju_quatZ2Vec(quat, to_mujoco(side * n / norm))
         return {f"{self.name}_body": (to_mujoco(point), quat)}
@@ -149,8 +154,16 @@ class Wall:
 
     def add_to_spec(self, spec: mujoco.MjSpec, motion: np.ndarray | None = None) -> tuple[str, ...]:
         body = _placed_body(spec, f"{self.name}_body", *self.placements()[f"{self.name}_body"])
-        _static_geom(spec, self.name, mujoco.mjtGeom.mjGEOM_PLANE, size=[5.0, 5.0, 0.05],
-                     rgba=(0.5, 0.5, 0.9, 0.5), parent=body)
+        g = _static_geom(spec, self.name, mujoco.mjtGeom.mjGEOM_PLANE, size=[5.0, 5.0, 0.05],
+                         rgba=(0.5, 0.5, 0.9, 0.5), parent=body)
+        if self.exempt:
+            # (contype 8, conaffinity 2) still meets every humanoid geom (contype 2) but not bit 16
+            g.contype, g.conaffinity = 8, 2
+            for name in self.exempt:
+                h = spec.geom(name)
+                if h is None:
+                    raise ValueError(f"Wall.exempt: no geom {name!r} in the model")
+                h.contype = 16  # still touches the floor and other pieces (conaffinity 1 unchanged)
         add_contact_sensor(spec, self.name, f"contact_{self.name}")
         return (self.name,)
 
