@@ -5,7 +5,9 @@ holding a standing pose, nothing recorded but time), (1b) the same for the check
 these motions (the physics it cannot avoid), (2) the check's effective rate on 16 motions x 196
 frames (physics steps / wall time of ``SimulationCheck.__call__``, retargeting, control preparation
 and evaluation included) with its split per part, and (3) the ratios, for each timestep asked for.
-The three are measured interleaved, repeat by repeat.
+The three are measured interleaved, repeat by repeat; besides the best of each, the ratios of each
+repeat's own measurements (taken seconds apart) are printed as median and range, since this
+machine's speed drifts by 2x within minutes.
 
     python benchmarks/bench_sim.py [--dt 0.01 0.005] [--repeats 3] [--json OUT]
 
@@ -95,21 +97,28 @@ def check_rates(x: np.ndarray, dt: float, threads: int, repeats: int) -> dict:
     best = {"check": np.inf, "same_work": np.inf}
     stand = 0.0
     parts = {}
+    paired = {"standing": [], "same_work": []}  # per repeat: check rate / baseline rate, seconds apart
     for _ in range(repeats):
-        stand = max(stand, raw_rate(dt, threads, 1))
+        stand_i = raw_rate(dt, threads, 1)
+        stand = max(stand, stand_i)
         batch, nstep, control, spec, _obj = chk._prepare(hm, (), members, rets)
         t0 = time.perf_counter()
         batch.rollout(nstep, control, control_spec=spec, record=(mujoco.mjtState.mjSTATE_TIME,))
-        best["same_work"] = min(best["same_work"], time.perf_counter() - t0)
+        same_i = time.perf_counter() - t0
+        best["same_work"] = min(best["same_work"], same_i)
         t0 = time.perf_counter()
         res = chk(x)
         wall = time.perf_counter() - t0
         if wall < best["check"]:
             best["check"], parts = wall, dict(chk.timing)
+        rate_i = N * nstep / wall
+        paired["standing"].append(rate_i / stand_i)
+        paired["same_work"].append(same_i / wall)
     steps = N * nstep
     return {"raw_steps_per_s": stand, "same_work_steps_per_s": steps / best["same_work"],
             "check_steps_per_s": steps / best["check"], "check_wall_s": best["check"],
             "same_work_wall_s": best["same_work"], "split_s": parts,
+            "paired_ratio_standing": paired["standing"], "paired_ratio_same_work": paired["same_work"],
             "reasons": [r.reason for r in res]}
 
 
@@ -164,10 +173,14 @@ def main(argv=None) -> int:
         print(f"dt={dt:.3f}: raw batched (standing) {r['raw_steps_per_s']:9.0f} steps/s | same work, "
               f"nothing recorded {r['same_work_steps_per_s']:9.0f} steps/s | check "
               f"{r['check_steps_per_s']:9.0f} steps/s ({r['check_wall_s']:.3f} s for {N}x{T}: {split})")
+        ps, pw = np.array(r["paired_ratio_standing"]), np.array(r["paired_ratio_same_work"])
         print(f"           ratio check/standing {r['ratio']:.2f}, check/same work "
-              f"{r['ratio_same_work']:.2f} | "
-              f"goals: ratio>=0.8 {'met' if r['ratio'] >= 0.8 else 'NOT met'} (standing), "
-              f"{'met' if r['ratio_same_work'] >= 0.8 else 'NOT met'} (same work); "
+              f"{r['ratio_same_work']:.2f} (best of each) | paired per repeat, median [min-max]: "
+              f"standing {np.median(ps):.2f} [{ps.min():.2f}-{ps.max():.2f}], same work "
+              f"{np.median(pw):.2f} [{pw.min():.2f}-{pw.max():.2f}]")
+        print("           "
+              f"goals (paired medians): ratio>=0.8 {'met' if np.median(ps) >= 0.8 else 'NOT met'} "
+              f"(standing), {'met' if np.median(pw) >= 0.8 else 'NOT met'} (same work); "
               f"<=1 s {'met' if r['check_wall_s'] <= 1.0 else 'NOT met'}")
     shared, separate = placed_scene_ratio(x, args.threads, args.repeats)
     print(f"per-motion bar poses (HSI-2): shared model {shared:.3f} s vs one model per pose "
