@@ -95,10 +95,9 @@ def _mv(M, v):
 
 
 @njit(**_JIT)
-def _mtv(M, v):
-    """M^T v."""
-    return (M[0] * v[0] + M[3] * v[1] + M[6] * v[2], M[1] * v[0] + M[4] * v[1] + M[7] * v[2],
-            M[2] * v[0] + M[5] * v[1] + M[8] * v[2])
+def _t(M):
+    """The transpose of a 9-tuple matrix."""
+    return (M[0], M[3], M[6], M[1], M[4], M[7], M[2], M[5], M[8])
 
 
 @njit(**_JIT)
@@ -109,17 +108,6 @@ def _mm(A, B):
             A[3] * B[2] + A[4] * B[5] + A[5] * B[8],
             A[6] * B[0] + A[7] * B[3] + A[8] * B[6], A[6] * B[1] + A[7] * B[4] + A[8] * B[7],
             A[6] * B[2] + A[7] * B[5] + A[8] * B[8])
-
-
-@njit(**_JIT)
-def _mtm(A, B):
-    """A^T B."""
-    return (A[0] * B[0] + A[3] * B[3] + A[6] * B[6], A[0] * B[1] + A[3] * B[4] + A[6] * B[7],
-            A[0] * B[2] + A[3] * B[5] + A[6] * B[8],
-            A[1] * B[0] + A[4] * B[3] + A[7] * B[6], A[1] * B[1] + A[4] * B[4] + A[7] * B[7],
-            A[1] * B[2] + A[4] * B[5] + A[7] * B[8],
-            A[2] * B[0] + A[5] * B[3] + A[8] * B[6], A[2] * B[1] + A[5] * B[4] + A[8] * B[7],
-            A[2] * B[2] + A[5] * B[5] + A[8] * B[8])
 
 
 @njit(**_JIT)
@@ -278,9 +266,9 @@ def chain_frames(P, OFF, parents, bodies, kind, child, aim, bend_g, bend_sign, b
                 ey = (0.0, 1.0, 0.0)
                 G = _columns(v, lat, _cross(v, lat))
                 H = _columns(d, ey, _cross(d, ey))
-                R = _mm(G, (H[0], H[3], H[6], H[1], H[4], H[7], H[2], H[5], H[8]))
+                R = _mm(G, _t(H))
             else:
-                R = _mm(Rp, _swing(d, _mtv(Rp, v)))
+                R = _mm(Rp, _swing(d, _mv(_t(Rp), v)))
                 g = bend_g[j]
                 if g >= 0:
                     R = _bend_twist(R, v, _sub(_v(p, g), _v(p, c)), bend_sign[j], bend_lo[j], bend_hi[j])
@@ -297,7 +285,7 @@ def local_euler(Rw, hinge, parents, ax):
     for t in range(T):
         for b in range(B):
             j = hinge[b]
-            L = _mtm(_m(Rw[t, parents[j]]), _m(Rw[t, j]))
+            L = _mm(_t(_m(Rw[t, parents[j]])), _m(Rw[t, j]))
             i, jj, k, s = ax[b, 0], ax[b, 1], ax[b, 2], float(ax[b, 3])
             out[t, b, 1] = math.asin(min(max(s * L[3 * i + k], -1.0), 1.0))
             out[t, b, 0] = math.atan2(-s * L[3 * jj + k], L[3 * k + k])
