@@ -32,6 +32,7 @@ except ImportError:  # pragma: no cover
 
 
 _JIT = {"cache": True, "nogil": True}
+JACOBI_SWEEPS = 30  # cap; a 4x4 converges to 1e-15 in about 4-6 sweeps
 
 
 @njit(**_JIT)
@@ -213,9 +214,6 @@ def _kabsch(rest, data, m):
     return (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
             2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
             2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y))
-
-
-JACOBI_SWEEPS = 30
 
 
 @njit(**_JIT)
