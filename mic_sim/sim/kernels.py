@@ -32,7 +32,7 @@ except ImportError:  # pragma: no cover
 
 
 _JIT = {"cache": True, "nogil": True}
-JACOBI_SWEEPS = 30  # cap; a 4x4 converges to 1e-15 in about 4-6 sweeps
+JACOBI_SWEEPS = 30  # a cap: cyclic Jacobi converges quadratically, it stops at 1e-15 of the scale
 
 
 @njit(**_JIT)
