@@ -251,3 +251,17 @@ def test_travel_direction_is_the_bar_policy():
     _, _, yaw = bar_placement(j, 60)
     # the bar runs along (cos yaw, sin yaw) = (-dz, dx)
     assert np.allclose([np.cos(yaw), np.sin(yaw)], [-d[1], d[0]])
+
+
+def test_bar_clearance_lead_widens_the_slab():
+    from mic_sim.constraints import BarClearance
+
+    j = torch.tensor(_walker())  # walking 5 cm per frame; the bar plane at z = 1.0 (frame 20)
+    narrow = BarClearance(body_radius=0.10, head_radius=0.15).depth(j)[0].amax(dim=1).numpy()
+    wide = BarClearance(body_radius=0.10, head_radius=0.15, lead=0.3).depth(j)[0].amax(dim=1).numpy()
+    s = np.abs(np.arange(41) * 0.05 - 1.0)
+    assert np.all(narrow[s >= 0.18 + 1e-9] == 0)
+    # with the lead the head must be low out to |s| < 0.03 + 0.15 + 0.3 = 0.48
+    assert np.all(wide[s < 0.48 - 1e-9] > 0) and np.all(wide[s >= 0.48 + 1e-9] == 0)
+    # frame 11: s = 0.45, only the head's ball (0.15) reaches: depth = 0.48 - 0.45 (side < up)
+    assert wide[11] == pytest.approx(0.03, abs=1e-9)

@@ -26,7 +26,8 @@ from ..metrics.quality import max_acceleration, skating_ratio
 _TASK_IDS = {"HSI-1": "hsi1", "HSI-2": "hsi2", "HSI-3": "hsi3", "GEO-1": "geo1", "HOI-1": "hoi1"}
 
 # Task options a run may set per task (``--config-json '{"task_configs": {"GEO-1": {...}}}'``).
-_TASK_OPTIONS = ("all_frames", "relaxation", "max_skating", "bar_clearance", "bar_margin")
+_TASK_OPTIONS = ("all_frames", "relaxation", "max_skating", "bar_clearance", "bar_margin",
+                 "bar_lead")
 
 
 @lru_cache(maxsize=4)

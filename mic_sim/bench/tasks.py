@@ -554,11 +554,13 @@ class HSI2(Task):
         t = targets[0]
         return OverheadBarrier(t["head_high"], t["head_low"], t["foot_max"], tol=TOL, length=length)
 
-    def __init__(self, *args, bar_clearance: float = 0.0, bar_margin: float = 0.10, **kwargs):
+    def __init__(self, *args, bar_clearance: float = 0.0, bar_margin: float = 0.10, bar_lead: float = 0.0,
+                 **kwargs):
         """``bar_clearance`` > 0 adds :class:`BarClearance` (body balls of ``bar_margin``) with that
         weight to every method's constraints (our addition; off by default, see ``scene_objectives``)."""
         super().__init__(*args, **kwargs)
         self.bar_clearance, self.bar_margin = float(bar_clearance), float(bar_margin)
+        self.bar_lead = float(bar_lead)
 
     def scene_objectives(self, targets, length):
         # The bar stands where the motion's own mid-frame pelvis is, so the reference's head and feet
@@ -568,7 +570,7 @@ class HSI2(Task):
         if self.bar_clearance <= 0:
             return []
         bar = BarClearance(BAR_HEIGHT, BAR_RADIUS, body_radius=self.bar_margin,
-                           head_radius=self.bar_margin + 0.05)
+                           head_radius=self.bar_margin + 0.05, lead=self.bar_lead)
         return [CompositeObjective([bar], [self.bar_clearance], name=bar.name)]
 
     def scene_spec(self, targets, row):

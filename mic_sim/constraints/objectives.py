@@ -338,15 +338,16 @@ class BarClearance(ObjectiveConstraint):
 
         depth = min(relu(y + r - (height - radius)), relu(radius + r - |s|)),
 
-    s = the point's horizontal distance from the bar's vertical plane. The bar's 3 m length is taken
+    s = the point's horizontal distance from the bar's vertical plane, ``lead`` (m) widening the
+    slab on both sides (so a body ducks before it reaches the bar). The bar's 3 m length is taken
     as infinite (bodies stay within about 1 m of their pelvis). loss = mean over the motion's frames
     of the summed depth; error = the largest depth (m); success iff error < tol.
     """
 
     def __init__(self, height: float = 1.0, radius: float = 0.03, body_radius: float = 0.10,
-                 head_radius: float = 0.15, tol: float = 0.01, half_window: int = 5,
+                 head_radius: float = 0.15, tol: float = 0.01, half_window: int = 5, lead: float = 0.0,
                  name: str = "hsi2-bar-clearance"):
-        self.height, self.radius = float(height), float(radius)
+        self.height, self.radius, self.lead = float(height), float(radius), float(lead)
         self.body_radius, self.head_radius = float(body_radius), float(head_radius)
         self.tol, self.half_window, self.name = float(tol), int(half_window), name
 
@@ -376,7 +377,7 @@ class BarClearance(ObjectiveConstraint):
         centre = _gather(j, lens // 2, PELVIS)[:, [0, 2]]  # (N, 2), with its gradient
         s = ((pts[..., [0, 2]] - centre[:, None, None]) * d[:, None, None]).sum(-1)
         up = torch.relu(pts[..., 1] + r - (self.height - self.radius))
-        side = torch.relu(self.radius + r - s.abs())
+        side = torch.relu(self.radius + r + self.lead - s.abs())
         depth = torch.minimum(up, side)
         return depth * _frame_mask(lens, t, False, j)[..., None]
 
