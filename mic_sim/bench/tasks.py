@@ -292,7 +292,7 @@ def bar_placement(joints, length: int | None = None, half_window: int = 5) -> tu
     L = j.shape[0] if length is None else max(1, min(int(length), j.shape[0]))
     m = L // 2
     pel = j[:L, PELVIS][:, [0, 2]]
-    # no travel at all: across the body's facing, i.e. along the hips
+    # a body that does not travel at all gets the bar across its facing, i.e. along the hips
     d = travel_direction(pel, L, half_window, hips_xz=j[m, 1, [0, 2]] - j[m, 2, [0, 2]])
     # the bar runs along (-dz, dx); Barrier.yaw is measured from +x towards +z
     return float(pel[m, 0]), float(pel[m, 1]), float(np.arctan2(d[0], -d[1]))
@@ -556,8 +556,9 @@ class HSI2(Task):
 
     def __init__(self, *args, bar_clearance: float = 0.0, bar_margin: float = 0.10, bar_lead: float = 0.0,
                  **kwargs):
-        """``bar_clearance`` > 0 adds :class:`BarClearance` (body balls of ``bar_margin``) with that
-        weight to every method's constraints (our addition; off by default, see ``scene_objectives``)."""
+        """``bar_clearance`` > 0 adds :class:`BarClearance` (body balls of ``bar_margin``, the slab
+        widened by ``bar_lead`` on each side) with that weight to every method's constraints (our
+        addition; off by default, see ``scene_objectives``)."""
         super().__init__(*args, **kwargs)
         self.bar_clearance, self.bar_margin = float(bar_clearance), float(bar_margin)
         self.bar_lead = float(bar_lead)
@@ -566,7 +567,8 @@ class HSI2(Task):
         # The bar stands where the motion's own mid-frame pelvis is, so the reference's head and feet
         # terms do not ask the body to travel under it: every HSI-2 motion of every row collides.
         # Off by default: at weight 10 MIC's references cleared the bar on most samples, but the
-        # tracked bodies still touched it and C.Err rose past the task tolerance (docs/ARCHITECTURE.md).
+        # tracked bodies still touched it (or, with a 0.3 m lead, sank into the floor) and C.Err rose
+        # past the task tolerance (docs/ARCHITECTURE.md).
         if self.bar_clearance <= 0:
             return []
         bar = BarClearance(BAR_HEIGHT, BAR_RADIUS, body_radius=self.bar_margin,
