@@ -216,3 +216,32 @@ def test_extra_table_of_every_row_shares_cells_and_borrows_paper_numbers(tmp_pat
     assert rows.loc["mic", "c_err"] == t1.loc[("HSI-3", "mic"), "c_err"]
     assert rows.loc["mic", "c_err_paper"] == 0.004  # Table 1's HSI-3 MIC
     assert math.isnan(rows.loc["baseline_b", "c_err_paper"])  # the paper has no HSI-3 Baseline B
+
+
+def test_compare_reports_pairs_rows_and_lists_unmatched(tmp_path):
+    """benchmarks/compare_reports.py: joins on (task, label), keeps each side's value, reports rows only
+    one folder has, and writes the markdown."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "compare_reports.py"
+    spec = importlib.util.spec_from_file_location("compare_reports", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    a = pd.DataFrame({"task": ["HSI-2", "HSI-3"], "label": ["MIC", "MIC"], "n": [6, 8],
+                      "c_err": [0.044, 0.0], "pass": [0.0, 1.0]})
+    b = pd.DataFrame({"task": ["HSI-3", "HSI-2", "GEO-1"], "label": ["MIC", "MIC", "DNO"], "n": [8, 6, 4],
+                      "c_err": [0.001, 0.116, 0.1], "pass": [0.875, 0.0, 0.0]})
+    table, notes = mod.compare_table(a, b, ("A", "B"))
+    row = table[table.task == "HSI-2"].iloc[0]
+    assert row["c_err A"] == 0.044 and row["c_err B"] == 0.116
+    assert table[table.task == "HSI-3"].iloc[0]["pass B"] == 0.875
+    assert notes == ["only in B: GEO-1 / DNO"]
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    a.to_csv(tmp_path / "a" / "table1.csv", index=False)
+    b.to_csv(tmp_path / "b" / "table1.csv", index=False)
+    out = tmp_path / "cmp.md"
+    assert mod.main([str(tmp_path / "a"), str(tmp_path / "b"), "--names", "A", "B", "--out", str(out)]) == 0
+    text = out.read_text()
+    assert "| HSI-2 | MIC | 6 | 6 | 0.044 | 0.116 |" in text and "only in B: GEO-1 / DNO" in text

@@ -332,3 +332,20 @@ def test_inference_skips_the_fused_attention_path_and_leaves_the_global_flag_alo
     grad_out = den(x, t, e, None, lengths)  # grad mode: the standard path in any case
     torch.testing.assert_close(out * valid, fused * valid, atol=1e-5, rtol=1e-5)
     torch.testing.assert_close(out * valid, grad_out.detach() * valid, atol=1e-5, rtol=1e-5)
+
+
+def test_shipped_checkpoints_load_and_default_is_run7(monkeypatch):
+    """default.pt is run 7 (geometric weights 1 / 0.5); prior_run9.pt, the alternative, has the same
+    network with weights 10 / 5 (MODEL_CARD.md, "Which checkpoint"). Both sample finite motions."""
+    from mic_sim.prior.model import default_checkpoint_path
+
+    monkeypatch.delenv("MIC_SIM_PRIOR", raising=False)
+    default = load_prior(text_encoder=HashTextEncoder(384))
+    run9 = load_prior(default_checkpoint_path().with_name("prior_run9.pt"), text_encoder=HashTextEncoder(384))
+    assert default.config == run9.config
+    tc7, tc9 = default.info["train_config"], run9.info["train_config"]
+    assert (tc7["foot_contact_weight"], tc7["velocity_weight"]) == (1.0, 0.5)
+    assert (tc9["foot_contact_weight"], tc9["velocity_weight"]) == (10.0, 5.0)
+    for prior in (default, run9):
+        x = prior.sample(["a person walks forward."], [40], [0], steps=4)
+        assert torch.isfinite(x).all()
