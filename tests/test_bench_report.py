@@ -221,13 +221,7 @@ def test_extra_table_of_every_row_shares_cells_and_borrows_paper_numbers(tmp_pat
 def test_compare_reports_pairs_rows_and_lists_unmatched(tmp_path):
     """benchmarks/compare_reports.py: joins on (task, label), keeps each side's value, reports rows only
     one folder has, and writes the markdown."""
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "compare_reports.py"
-    spec = importlib.util.spec_from_file_location("compare_reports", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = _benchmark_script("compare_reports")
     a = pd.DataFrame({"task": ["HSI-2", "HSI-3"], "label": ["MIC", "MIC"], "n": [6, 8],
                       "c_err": [0.044, 0.0], "pass": [0.0, 1.0]})
     b = pd.DataFrame({"task": ["HSI-3", "HSI-2", "GEO-1"], "label": ["MIC", "MIC", "DNO"], "n": [8, 6, 4],
@@ -245,3 +239,33 @@ def test_compare_reports_pairs_rows_and_lists_unmatched(tmp_path):
     assert mod.main([str(tmp_path / "a"), str(tmp_path / "b"), "--names", "A", "B", "--out", str(out)]) == 0
     text = out.read_text()
     assert "| HSI-2 | MIC | 6 | 6 | 0.044 | 0.116 |" in text and "only in B: GEO-1 / DNO" in text
+
+
+def _benchmark_script(name: str):
+    """Import ``benchmarks/NAME.py`` (scripts, not a package)."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_hsi2_data_support_finds_the_lowest_dip_between_standing_frames(tmp_path, capsys):
+    """benchmarks/hsi2_data_support.py: the dip counts only between two standing frames; a clip that
+    lies down and stays down has none; mirrored clips are skipped."""
+    import numpy as np
+
+    mod = _benchmark_script("hsi2_data_support")
+    assert mod.down_and_up(np.array([1.6, 1.0, 0.4, 1.0, 1.6]), 1.5) == 0.4
+    assert mod.down_and_up(np.array([1.6, 1.0, 0.1, 0.1]), 1.5) == float("inf")  # lies down, stays
+    assert mod.down_and_up(np.array([0.2, 1.6, 0.8, 1.6]), 1.5) == 0.8  # before standing: not a dip
+    heads = [np.array([1.6, 0.4, 1.6]), np.array([1.6, 0.1, 0.1]), np.array([1.6, 0.3, 1.6])]
+    joints = np.zeros((9, 22, 3), np.float32)
+    joints[:, 15, 1] = np.concatenate(heads)
+    np.savez(tmp_path / "train.npz", joints=joints, offsets=np.array([0, 3, 6, 9]),
+             ids=np.array(["a", "b", "aM"]), mirrored=np.array([False, False, True]))
+    assert mod.main(["--data", str(tmp_path), "--splits", "train"]) == 0
+    out = capsys.readouterr().out
+    assert "2 clips, 6 frames" in out and "and back up: 1" in out and "in 2 clips" in out
