@@ -1,7 +1,8 @@
 """Reading the mocap archives: streaming members, classifying them by path, loading SMPL-22 joints.
 
 The mocap folder may hold the ``.tar.xz`` archives (streamed member by member, one pass each, never
-extracted as a whole) and/or extracted folders (``bandai/``, ``cmu/``, ``hdm05/``); the path is an argument.
+extracted as a whole) and/or extracted folders (``bandai/``, ``cmu/``, ``hdm05/``, ``lowmotion/``); the path
+is an argument.
 """
 
 from __future__ import annotations
@@ -20,10 +21,17 @@ import numpy as np
 
 from .asfamc import read_asf_amc
 from .bvh import bvh_forward_kinematics, parse_bvh
+from .deepmimic import read_deepmimic
 from .rigs import RIG_UNITS, detect_rig, map_to_smpl
 
-# CMU przestr 16_01 / 16_02 declare 1/30 s but are 120 fps (SOURCES.md §2.1).
-FPS_OVERRIDES = {("przestr", "16_01"): 120.0, ("przestr", "16_02"): 120.0}
+# CMU przestr 16_01 / 16_02 declare 1/30 s but are 120 fps (SOURCES.md §2.1). lowmotion CMU 77_14 declares
+# 1/120 s, but `CMU data.csv` lists subject 77 at 60 fps, and at 120 fps its "careful creeping" would take
+# 4 steps/s at 1.05 m/s (feet at 4.1 m/s, p95); at 60 fps: 2 steps/s at 0.53 m/s, a creeping walk.
+FPS_OVERRIDES = {("przestr", "16_01"): 120.0, ("przestr", "16_02"): 120.0, ("lowmotion-cmu", "77_14"): 60.0}
+
+# The crawl / duck / get-up archive (SOURCES.md §6): its own source name, whatever the sub-folder.
+LOWMOTION = "lowmotion"
+DEEPMIMIC_CHARACTER = "humanoid3d_character"
 
 _BANDAI_RE = re.compile(r"(dataset-\d)_(.+)_([^_]+)_(\d+)$")
 _HDM_RE = re.compile(r"HDM_([a-z]+)_(.+)_(\d+)_(\d+)$")
@@ -88,6 +96,8 @@ def classify(name: str) -> dict | None:
     top = parts[0]
     if ext == ".csv" and base == "CMU data.csv":
         return {"kind": "cmu_csv"}
+    if top == LOWMOTION and len(parts) >= 3:
+        return _classify_lowmotion(parts, stem, ext)
     if ext == ".asf":
         return {"kind": "asf", "actor": stem.split("_")[-1], "dir": "/".join(parts[:-1])}
     if ext == ".amc":
@@ -118,6 +128,21 @@ def classify(name: str) -> dict | None:
             "labels": {}}
 
 
+def _classify_lowmotion(parts: list[str], stem: str, ext: str) -> dict | None:
+    """``lowmotion/{sfu,cmu}/*.bvh`` and ``lowmotion/deepmimic/*.txt`` (motions + the character file)."""
+    sub = parts[1]
+    meta = {"source": LOWMOTION, "variant": f"{LOWMOTION}-{sub}", "stem": stem,
+            "take": f"{LOWMOTION}/{sub}/{stem}", "labels": {"clip": stem}, "dir": "/".join(parts[:-1])}
+    if ext == ".bvh" and sub in ("sfu", "cmu"):
+        return {"kind": "bvh", **meta}
+    if ext == ".txt" and sub == "deepmimic":
+        if stem == DEEPMIMIC_CHARACTER:
+            return {"kind": "deepmimic_character", "dir": meta["dir"]}
+        if stem.startswith("humanoid3d_"):
+            return {"kind": "deepmimic", **meta}
+    return None  # MANIFEST.txt and anything else
+
+
 def read_cmu_descriptions(data: bytes) -> dict[tuple[int, int], str]:
     """``CMU data.csv`` -> {(subject, trial): description}."""
     out = {}
@@ -144,3 +169,9 @@ def load_amc_joints(asf: bytes, amc: bytes, fps: float = 120.0) -> tuple[np.ndar
     """ASF + AMC bytes -> SMPL-22 joints in metres ``(T, 22, 3)``, fps (AMC has none: 120), rig."""
     names, pos = read_asf_amc(asf, amc)
     return map_to_smpl(pos, names, "cmu_asf") * RIG_UNITS["hdm05"], fps, "cmu_asf"
+
+
+def load_deepmimic_joints(character: bytes, motion: bytes) -> tuple[np.ndarray, float, str]:
+    """DeepMimic character + motion bytes -> SMPL-22 joints in metres ``(T, 22, 3)``, fps, rig."""
+    names, pos, fps = read_deepmimic(character, motion)
+    return map_to_smpl(pos, names, "deepmimic"), fps, "deepmimic"
