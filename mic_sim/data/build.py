@@ -21,10 +21,25 @@ import numpy as np
 from mic_sim.motion.skeleton import FPS
 from mic_sim.motion.stats import FeatureStats
 
-from .captions import bandai_captions, cmu_captions, hdm05_captions, swap_left_right
+from .captions import (
+    bandai_captions,
+    cmu_captions,
+    hdm05_captions,
+    lowmotion_captions,
+    lowmotion_phases,
+    swap_left_right,
+)
 from .process import MIN_FEATURE_ROWS, STRIDE, WINDOW, process_take
-from .sources import classify, iter_mocap, load_amc_joints, load_bvh_joints, read_cmu_descriptions
-from .splits import SPLITS, split_of
+from .sources import (
+    LOWMOTION,
+    classify,
+    iter_mocap,
+    load_amc_joints,
+    load_bvh_joints,
+    load_deepmimic_joints,
+    read_cmu_descriptions,
+)
+from .splits import SPLITS, TRAIN_ONLY_SOURCES, split_for
 
 MAX_IN_FLIGHT_PER_WORKER = 6
 
@@ -37,14 +52,18 @@ def _work(job: dict) -> dict:
     try:
         if meta["kind"] == "bvh":
             joints, fps, rig = load_bvh_joints(job["data"], meta["variant"], meta["stem"])
+        elif meta["kind"] == "deepmimic":
+            joints, fps, rig = load_deepmimic_joints(job["asf"], job["data"])
         else:
             joints, fps, rig = load_amc_joints(job["asf"], job["data"], meta.get("fps", 120.0))
+        # lowmotion clips are windowed per phase (captions say what happens in each phase)
+        phases = lowmotion_phases(meta["stem"]) if meta["source"] == LOWMOTION else None
         windows, info = process_take(joints, fps, mirror=job.get("mirror", True),
-                                     min_rows=job.get("min_rows", MIN_FEATURE_ROWS))
+                                     min_rows=job.get("min_rows", MIN_FEATURE_ROWS), phases=phases)
     except Exception as err:  # noqa: BLE001 - a corrupt file is skipped with its reason, never aborts
         return {**base, "ok": False, "reason": f"{type(err).__name__}: {err}"}
     return {**base, "ok": True, "rig": rig, "src_fps": float(fps), "src_frames": int(joints.shape[0]),
-            "windows": [(w.start, w.mirrored, w.joints, w.features) for w in windows], **info}
+            "windows": [(w.start, w.mirrored, w.joints, w.features, w.phase) for w in windows], **info}
 
 
 def _seed_for(seed: int, key: str) -> np.random.Generator:
@@ -64,6 +83,13 @@ def make_captions(result: dict, descriptions: dict, rng: np.random.Generator) ->
         if desc:
             return cmu_captions(desc, rng)
     return ["a person moves."]
+
+
+def window_captions(result: dict, phase: str | None, caps: list[str], seed: int, clip_base: str) -> list[str]:
+    """A window's captions: its phase's (lowmotion, seeded per clip and phase) or the take's ``caps``."""
+    if phase is None:
+        return caps
+    return lowmotion_captions(result["stem"], phase, _seed_for(seed, f"{clip_base}#{phase}"))
 
 
 class _Runner:
@@ -119,6 +145,8 @@ def build_dataset(mocap_dir: str | os.PathLike, out_dir: str | os.PathLike, work
     asf_by_dir: dict[tuple[str, str], bytes] = {}
     asf_by_actor: dict[str, bytes] = {}
     pending_amc: list[tuple[str, bytes, dict]] = []
+    characters: dict[str, bytes] = {}  # DeepMimic character file per folder
+    pending_dm: list[tuple[str, bytes, dict]] = []
     skipped: list[dict] = []
     submitted = defaultdict(int)
     runner = _Runner(workers)
@@ -160,6 +188,17 @@ def build_dataset(mocap_dir: str | os.PathLike, out_dir: str | os.PathLike, work
                     submit(name, data, meta, a)
                 else:
                     pending_amc.append((name, data, meta))
+            elif kind == "deepmimic_character":
+                characters[meta["dir"]] = data
+                for n, d, m in [p for p in pending_dm if p[2]["dir"] == meta["dir"]]:
+                    submit(n, d, m, data)
+                pending_dm = [p for p in pending_dm if p[2]["dir"] != meta["dir"]]
+            elif kind == "deepmimic":
+                c = characters.get(meta["dir"])
+                if c is not None:
+                    submit(name, data, meta, c)
+                else:
+                    pending_dm.append((name, data, meta))
             else:
                 submit(name, data, meta)
         for n, d, m in pending_amc:  # AMC whose folder has no ASF: fall back to the actor's ASF elsewhere
@@ -168,6 +207,9 @@ def build_dataset(mocap_dir: str | os.PathLike, out_dir: str | os.PathLike, work
                 submit(n, d, m, a)
             else:
                 skipped.append({"file": n, "source": m["source"], "reason": "no ASF skeleton for this AMC"})
+        for n, _, m in pending_dm:
+            skipped.append({"file": n, "source": m["source"],
+                            "reason": "no DeepMimic character file (humanoid3d_character.txt) in its folder"})
         results = runner.finish(on_done)
     finally:
         if bar is not None:
@@ -189,6 +231,7 @@ def build_dataset(mocap_dir: str | os.PathLike, out_dir: str | os.PathLike, work
     manifest["min_feature_rows"] = min_rows
     manifest["window_frames"] = WINDOW
     manifest["window_stride"] = STRIDE
+    manifest["train_only_sources"] = list(TRAIN_ONLY_SOURCES)
     manifest["wall_time_s"] = round(time.time() - t0, 1)
     (out / "manifest.json").write_text(json.dumps(manifest, indent=1))
     return manifest
@@ -198,8 +241,9 @@ def _write(out: Path, results: list[dict], descriptions: dict, seed: int, mirror
     per_split: dict[str, dict[str, list]] = {s: defaultdict(list) for s in SPLITS}
     src_stats: dict[str, dict] = defaultdict(lambda: defaultdict(float))
     caption_lines = []
+    seen_ids: set[str] = set()
     for r in results:
-        split = split_of(r["take"])
+        split = split_for(r["source"], r["take"])
         clip_base = f"{r['variant']}/{r['stem']}"
         rng = _seed_for(seed, clip_base)
         caps = make_captions(r, descriptions, rng)
@@ -208,9 +252,15 @@ def _write(out: Path, results: list[dict], descriptions: dict, seed: int, mirror
         st["source_minutes"] += r["src_frames"] / r["src_fps"] / 60.0
         st["take_minutes_20fps"] += r["frames_20fps"] / FPS / 60.0
         st[f"files_{split}"] += 1
-        for start, mirrored, joints, feats in r["windows"]:
-            cid = f"{clip_base}/{start:04d}" + ("M" if mirrored else "")
-            cc = [swap_left_right(c) for c in caps] if mirrored else list(caps)
+        for start, mirrored, joints, feats, phase in r["windows"]:
+            # a phase window's id names its phase: phases of one clip may start on the same frame
+            cid = (f"{clip_base}/{start:04d}" if phase is None else f"{clip_base}/{phase}/{start:04d}") + (
+                "M" if mirrored else "")
+            if cid in seen_ids:
+                raise ValueError(f"duplicate clip id {cid}")
+            seen_ids.add(cid)
+            cc = window_captions(r, phase, caps, seed, clip_base)
+            cc = [swap_left_right(c) for c in cc] if mirrored else list(cc)
             d = per_split[split]
             d["ids"].append(cid)
             d["joints"].append(joints)
@@ -223,10 +273,11 @@ def _write(out: Path, results: list[dict], descriptions: dict, seed: int, mirror
             st[f"windows_{key}"] += 1
             st[f"minutes_{key}"] += minutes
             st[f"minutes_{split}"] += minutes
-            caption_lines.append({"id": cid, "split": split, "source": r["source"], "take": r["take"],
-                                  "mirrored": bool(mirrored), "length": int(feats.shape[0]),
-                                  "start": int(start),
-                                  "captions": cc})
+            line = {"id": cid, "split": split, "source": r["source"], "take": r["take"],
+                    "mirrored": bool(mirrored), "length": int(feats.shape[0]), "start": int(start)}
+            if phase is not None:
+                line["phase"] = phase
+            caption_lines.append({**line, "captions": cc})
     split_summary = {}
     train_feats = None
     for split, d in per_split.items():

@@ -1,4 +1,5 @@
-"""HumanML3D-like template captions from source labels (Bandai content+style, CMU text, HDM05 classes).
+"""HumanML3D-like template captions from source labels (Bandai content+style, CMU text, HDM05 classes,
+the lowmotion clips' phases).
 
 Several paraphrases per clip, chosen deterministically from ``numpy.random.Generator`` seeded by the
 caller. ``swap_left_right`` makes the captions of mirrored copies (HumanML3D ``swap_left_right``).
@@ -122,6 +123,118 @@ CMU_KEYWORDS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("walk", ("walks forward", "walks", "walks straight ahead")),
     ("run", ("runs forward", "runs", "runs straight ahead")),
 )
+
+
+# lowmotion (SOURCES.md §6): per clip (file stem), its phases (name, start s, stop s or None = the end,
+# verb phrases). Times are seconds of the source file, read off forward kinematics of each clip (head,
+# pelvis, knee and wrist heights, heading and travel at 20 fps); phases may overlap, each is its own window
+# (HumanML3D likewise captions sub-segments). In the clip notes "head" is the canonical head height.
+LOWMOTION_PHASES: dict[str, tuple[tuple[str, float, float | None, tuple[str, ...]], ...]] = {
+    # SFU: walks 1.5 m (0-1.9 s), turns around while getting down (2-4.5 s; knees down at 4 s), crawls back
+    # on hands and knees (4.5-11 s; knees and wrists on the floor, head 0.3-0.5 m), raises the right arm
+    # (11-12.3 s) and lies down flat (head 0.23 m at 13 s).
+    "0007_Crawling001": (
+        ("walk_down_crawl", 0.0, 9.8, (
+            "walks forward, turns around, gets down on the floor and crawls",
+            "walks a few steps, turns back and crawls away on hands and knees",
+            "gets down on the floor and crawls")),
+        ("get_down", 1.6, 5.5, (
+            "stops, turns around and gets down on hands and knees",
+            "turns around and gets down on the floor on all fours",
+            "kneels down onto hands and knees")),
+        ("crawl", 4.5, 11.0, (
+            "crawls forward on hands and knees", "crawls on all fours", "crawls forward on the floor")),
+        ("lie_down", 10.9, None, (
+            "kneels on all fours, raises the right arm and lies down flat on the floor",
+            "on hands and knees lifts the right hand and then lies down on the stomach")),
+    ),
+    # SFU: stands, kneels on the left knee (0.5-2 s), dives into a forward roll (2-2.8 s; head 0.04 m),
+    # gets up (standing 4.3 s), turns around (4.3-5 s), kneels (5.5-7.2 s), rolls forward again (7.3-8 s)
+    # and gets up (9.3 s); head 1.46-1.49 m when standing.
+    "0017_ParkourRoll001": (
+        ("roll_twice", 0.0, 9.8, (
+            "rolls forward on the floor, stands up, turns around and rolls forward again",
+            "does a forward roll, gets up, turns back and does another forward roll",
+            "rolls forward on the ground and stands up, twice")),
+        ("roll", 0.0, 4.6, (
+            "kneels down, rolls forward on the floor and stands up",
+            "does a forward roll over the shoulder and gets back up",
+            "rolls forward on the floor and stands up")),
+        ("turn_roll", 4.3, None, (
+            "turns around, kneels down, rolls forward and stands up",
+            "turns back and does a forward roll on the ground, then stands up",
+            "rolls forward on the floor and stands up")),
+    ),
+    # DeepMimic: one crawl cycle, knees and forearms on the floor (pelvis 0.17-0.40 m, head 0.3-0.4 m),
+    # 0.75 m forward.
+    "humanoid3d_crawl": (
+        ("crawl", 0.0, None, (
+            "crawls forward on the floor", "crawls forward on all fours, low to the ground",
+            "crawls forward on knees and forearms")),
+    ),
+    # DeepMimic: lying face down (head 0.25 m), pushes up onto hands and feet and stands (head 1.54 m).
+    "humanoid3d_getup_facedown": (
+        ("get_up", 0.0, None, (
+            "gets up from lying face down", "pushes up off the floor and stands up",
+            "lies face down on the floor and gets up")),
+    ),
+    # DeepMimic: lying on the back, rocks back with the legs up (0.7-1.5 s), rolls forward to sitting
+    # (2 s), crouches and stands (head 1.51 m at 3.8 s).
+    "humanoid3d_getup_faceup": (
+        ("get_up", 0.0, None, (
+            "gets up from lying on the back", "lies on the back, sits up and stands up",
+            "rocks back and forth on the back and gets up to standing")),
+    ),
+    # DeepMimic: standing (head 1.56 m), a forward roll (head 0.15 m at 0.85 s), standing again (1.55 m).
+    "humanoid3d_roll": (
+        ("roll", 0.0, None, (
+            "rolls forward on the floor and stands up", "does a forward roll and gets back up",
+            "dives into a forward roll and stands up")),
+    ),
+    # CMU 139_09 "Ducking": stands (head 1.49 m), ducks low (2.0-3.2 s, head 0.73 m), stands (4.3-5 s, head
+    # 1.56 m), ducks again (5.3-6.8 s, head 0.79 m) and stands (head 1.60 m); in place (0.2 m travel).
+    "139_09": (
+        ("duck_twice", 0.0, None, (
+            "ducks down low twice, standing back up in between", "crouches down quickly and stands up, twice",
+            "ducks down low and stands back up two times")),
+        ("duck", 0.0, 4.9, (
+            "ducks down low and stands back up", "quickly crouches down and stands up again",
+            "ducks down as if avoiding something and rises")),
+        ("duck_again", 4.5, None, (
+            "ducks down low and stands back up", "quickly crouches down and stands up again",
+            "ducks down as if avoiding something and rises")),
+    ),
+    # CMU 127_29 "Run Duck Underneath": runs at ~3 m/s, ducks under something (head 0.60 m at 0.7 s) and runs
+    # on; 34 frames at 20 fps after the Daz blend-in frames are trimmed: too short for 40 rows.
+    "127_29": (
+        ("run_duck", 0.0, None, (
+            "runs forward and ducks under something", "runs, ducks down low and keeps running",
+            "ducks under an obstacle while running")),
+    ),
+    # CMU 77_14 "careful creeping" (60 fps): bent over (torso ~50 deg forward, head 1.25-1.35 m), creeps
+    # about 4 m toward the body's right (0-8.8 s), then back toward its left, facing the same way.
+    "77_14": (
+        ("sneak_right", 0.0, 8.9, (
+            "sneaks to the right, bent over", "creeps carefully sideways to the right in a crouch",
+            "sneaks sideways to the right")),
+        ("sneak_left", 8.7, None, (
+            "sneaks to the left, bent over", "creeps carefully sideways to the left in a crouch",
+            "sneaks sideways to the left")),
+    ),
+}
+
+
+def lowmotion_phases(stem: str) -> list[tuple[float, float | None, str]] | None:
+    """``[(start_s, stop_s, name), ...]`` of a lowmotion clip (for ``process_take``); None if unknown."""
+    phases = LOWMOTION_PHASES.get(stem)
+    return None if phases is None else [(a, b, name) for name, a, b, _ in phases]
+
+
+def lowmotion_captions(stem: str, phase: str, rng: np.random.Generator, n: int = 4) -> list[str]:
+    for name, _, _, verbs in LOWMOTION_PHASES[stem]:
+        if name == phase:
+            return _compose(verbs, rng, n)
+    raise KeyError(f"lowmotion clip {stem!r} has no phase {phase!r}")
 
 
 def _finish(subject: str, verb: str, tail: str = "") -> str:

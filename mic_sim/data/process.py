@@ -29,6 +29,23 @@ class Window:
     joints: np.ndarray  # (T, 22, 3) float32, canonical
     features: np.ndarray  # (T-1, 263) float32
     mirrored: bool
+    phase: str | None = None  # the phase the window was cut from (``process_take(phases=...)``)
+
+
+def phase_spans(n_frames: int, seg_t0: float, start_s: float, stop_s: float | None,
+                min_frames: int = MIN_FEATURE_ROWS + 1, window: int = WINDOW, stride: int = STRIDE
+                ) -> list[tuple[int, int]]:
+    """``(start, stop)`` 20 fps frame windows of a segment (first frame at ``seg_t0`` s of the source file)
+    inside the phase ``[start_s, stop_s]`` (seconds of the source file; ``stop_s`` None = to the end).
+
+    The phase is clipped to the segment and windowed like a take (``window_starts``): none if fewer than
+    ``min_frames`` frames of it fall in the segment.
+    """
+    k0 = max(0, int(np.ceil((start_s - seg_t0) * FPS - 1e-6)))
+    k1 = n_frames if stop_s is None else min(n_frames, int(np.floor((stop_s - seg_t0) * FPS + 1e-6)) + 1)
+    if k1 - k0 < min_frames:
+        return []
+    return [(k0 + a, k0 + b) for a, b in window_starts(k1 - k0, window, stride, min_frames)]
 
 
 def resample(joints: np.ndarray, fps_in: float, fps_out: float = FPS) -> np.ndarray:
@@ -127,14 +144,18 @@ def split_at_glitches(joints: np.ndarray, fps: float, factor: float = 4.0, floor
     return segs
 
 
-def process_take(joints_m: np.ndarray, fps: float, mirror: bool = True, min_rows: int = MIN_FEATURE_ROWS
-                 ) -> tuple[list[Window], dict]:
+def process_take(joints_m: np.ndarray, fps: float, mirror: bool = True, min_rows: int = MIN_FEATURE_ROWS,
+                 phases: list[tuple[float, float | None, str]] | None = None) -> tuple[list[Window], dict]:
     """Source SMPL-22 joints in metres ``(T, 22, 3)`` at ``fps`` -> canonical windows (+ mirrors).
 
     Glitch frames at the ends are trimmed and the take is cut at interior glitches; segments of fewer
     than ``min_rows + 1`` frames at 20 fps are dropped (HumanML3D keeps >= 40 rows). ``Window.start`` is
     the window's first frame at 20 fps counted from the (trimmed) take start.
-    Returns the windows and info (frames at 20 fps, repairs, frames trimmed at start/end, segments).
+    ``phases`` = ``[(start_s, stop_s, name), ...]`` (seconds of the source file, before trimming; ``stop_s``
+    None = the end): each phase is windowed on its own (``phase_spans``; phases may overlap) and its windows
+    carry ``phase = name``; without it the whole take is windowed.
+    Returns the windows and info (frames at 20 fps, repairs, frames trimmed at start/end, segments, and
+    with ``phases`` the phases that gave no window).
     Raises ValueError with a reason when the take cannot be used.
     """
     j = np.asarray(joints_m, dtype=np.float64)
@@ -148,15 +169,22 @@ def process_take(joints_m: np.ndarray, fps: float, mirror: bool = True, min_rows
     segments = split_at_glitches(j, fps)
     out: list[Window] = []
     frames20 = []
+    used_phases: set[str] = set()
     for a, b in segments:
         j20 = resample(j[a:b], fps)
         frames20.append(int(j20.shape[0]))
-        spans = window_starts(j20.shape[0], min_frames=min_rows + 1)
+        if phases is None:
+            spans = [(s, e, None) for s, e in window_starts(j20.shape[0], min_frames=min_rows + 1)]
+        else:
+            seg_t0 = (head + a) / fps
+            spans = [(s, e, name) for p0, p1, name in phases
+                     for s, e in phase_spans(j20.shape[0], seg_t0, p0, p1, min_frames=min_rows + 1)]
+            used_phases.update(name for _, _, name in spans)
         if not spans:
             continue
         offset = int(round(a / fps * FPS))
         retargeted = uniform_skeleton(j20)
-        for s, e in spans:
+        for s, e, name in spans:
             canon = canonicalize(retargeted[s:e]).astype(np.float32)
             variants = [(canon, False)]
             if mirror:
@@ -165,9 +193,11 @@ def process_take(joints_m: np.ndarray, fps: float, mirror: bool = True, min_rows
                 feats = encode(jj.astype(np.float64), canonical=True)
                 if not np.all(np.isfinite(feats)):
                     raise ValueError("non-finite features")
-                out.append(Window(offset + s, jj, feats.astype(np.float32), m))
+                out.append(Window(offset + s, jj, feats.astype(np.float32), m, name))
     info = {"frames_20fps": int(sum(frames20)), "repairs": repairs, "trimmed_frames": [head, tail],
             "segments": len(segments)}
+    if phases is not None:
+        info["phases_without_window"] = [name for _, _, name in phases if name not in used_phases]
     if not out:
         detail = f"{frames20} frames at 20 fps" if len(frames20) > 1 else f"{sum(frames20)} frames at 20 fps"
         raise ValueError(f"too short: {detail} (< {min_rows + 1})")
