@@ -15,7 +15,9 @@ import numpy as np
 import torch
 from torch import nn
 
-__all__ = ["DenoiserConfig", "Denoiser", "OFFICIAL_MDM_CONFIG", "sinusoidal_table", "cfg_x0"]
+__all__ = [
+    "DenoiserConfig", "Denoiser", "OFFICIAL_MDM_CONFIG", "build_denoiser", "sinusoidal_table", "cfg_x0"
+]
 
 
 
@@ -57,9 +59,27 @@ class DenoiserConfig:
     # embedding and before the output head); 0 = off (MDM). A local smoothing bias that a transformer
     # with sinusoidal positions learns only slowly; zero init keeps a warm-started model's function.
     temporal_conv: int = 0
+    # Frames per transformer token (1 = MDM). With p > 1 the input Linear takes p consecutive frames
+    # (263·p) and the output Linear gives them back: p times fewer tokens, so a wider network at the
+    # same cost. Padded frames are zeroed before patching, so padding still cannot leak.
+    patch: int = 1
+    # "transformer" (MDM, this module) or "unet" (mic_sim/prior/unet.py: 1-D conv U-Net over time);
+    # the unet_* fields are read by the U-Net only.
+    arch: str = "transformer"
+    unet_channels: tuple[int, ...] = (128, 192, 256)
+    unet_blocks: int = 2
+    unet_kernel: int = 5
+    unet_attn_layers: int = 2
+
+    def __post_init__(self):
+        if self.arch not in ("transformer", "unet"):
+            raise ValueError(f"arch must be 'transformer' or 'unet', got {self.arch!r}")
+        self.unet_channels = tuple(int(c) for c in self.unet_channels)
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        d["unet_channels"] = list(self.unet_channels)  # JSON-friendly, and equal after a round trip
+        return d
 
     @classmethod
     def from_dict(cls, d: dict) -> DenoiserConfig:
@@ -142,12 +162,16 @@ class Denoiser(nn.Module):
     def __init__(self, config: DenoiserConfig | None = None):
         super().__init__()
         self.config = cfg = config or DenoiserConfig()
+        if cfg.arch != "transformer":
+            raise ValueError(f"Denoiser is the transformer; build arch {cfg.arch!r} with build_denoiser")
         if cfg.latent_dim % cfg.heads:
             raise ValueError(f"latent_dim {cfg.latent_dim} not divisible by heads {cfg.heads}")
         if cfg.latent_dim % 2:
             raise ValueError("latent_dim must be even (sinusoidal table)")
         d = cfg.latent_dim
-        self.input_process = _InputProcess(cfg.nfeats, d)
+        if cfg.patch < 1:
+            raise ValueError(f"patch must be >= 1, got {cfg.patch}")
+        self.input_process = _InputProcess(cfg.nfeats * cfg.patch, d)
         self.sequence_pos_encoder = _PositionalEncoding(d, cfg.dropout, cfg.max_len)
         self.embed_timestep = _TimestepEmbedder(d, self.sequence_pos_encoder)
         self.embed_text = nn.Linear(cfg.text_dim, d)
@@ -155,7 +179,7 @@ class Denoiser(nn.Module):
             d, cfg.heads, cfg.ff_size, cfg.dropout, activation="gelu", batch_first=True, norm_first=False
         )
         self.seqTransEncoder = nn.TransformerEncoder(layer, cfg.layers, enable_nested_tensor=False)
-        self.output_process = _OutputProcess(d, cfg.nfeats)
+        self.output_process = _OutputProcess(d, cfg.nfeats * cfg.patch)
         if cfg.parameterization not in ("x0", "skip"):
             raise ValueError(f"parameterization must be 'x0' or 'skip', got {cfg.parameterization!r}")
         if cfg.temporal_conv:
@@ -194,7 +218,9 @@ class Denoiser(nn.Module):
         if x_t.ndim != 3 or x_t.shape[-1] != cfg.nfeats:
             raise ValueError(f"x_t must be (B, F, {cfg.nfeats}), got {tuple(x_t.shape)}")
         b, f, _ = x_t.shape
-        if f + 1 > cfg.max_len:
+        p = cfg.patch
+        n_tok = -(-f // p)
+        if n_tok + 1 > cfg.max_len:
             raise ValueError(f"{f} frames exceed max_len {cfg.max_len - 1}")
         t = torch.as_tensor(t, device=x_t.device).long()
         t = t.expand(b) if t.ndim == 0 else t
@@ -210,12 +236,18 @@ class Denoiser(nn.Module):
         if cond_mask is not None:
             text_emb = text_emb * cond_mask.to(device=x_t.device, dtype=x_t.dtype)[:, None]
         emb = emb + self.embed_text(text_emb)
-        pad = valid = None
+        pad = valid = frame_valid = None
         if cfg.mask_frames and lengths is not None:
             lengths = torch.as_tensor(lengths, device=x_t.device)
-            valid = torch.arange(f, device=x_t.device)[None] < lengths[:, None]
+            frame_valid = torch.arange(f, device=x_t.device)[None] < lengths[:, None]
+            valid = torch.arange(n_tok, device=x_t.device)[None] * p < lengths[:, None]  # per token
             pad = torch.cat([torch.zeros(b, 1, dtype=torch.bool, device=x_t.device), ~valid], dim=1)
-        hx = self.input_process(x_t)
+        if p == 1:
+            hx = self.input_process(x_t)
+        else:
+            xp = x_t if frame_valid is None else x_t * frame_valid[..., None].to(x_t.dtype)
+            xp = torch.nn.functional.pad(xp, (0, 0, 0, n_tok * p - f))
+            hx = self.input_process(xp.reshape(b, n_tok, p * cfg.nfeats))
         if cfg.temporal_conv:
             hx = hx + self._tconv(self.temporal_in, hx, valid)
         h = torch.cat([emb[:, None], hx], dim=1)
@@ -225,8 +257,11 @@ class Denoiser(nn.Module):
         if cfg.temporal_conv:
             h = h + self._tconv(self.temporal_out, h, valid)
         out = self.output_process(h)
+        if p > 1:
+            out = out.reshape(b, n_tok * p, cfg.nfeats)[:, :f]
         if cfg.temporal_conv and cfg.parameterization == "skip":
-            out = out + (1.0 + self.skip_gain(t_emb))[:, None, :] * self._tconv(self.skip_filter, x_t, valid)
+            gain = 1.0 + self.skip_gain(t_emb)[:, None, :]
+            out = out + gain * self._tconv(self.skip_filter, x_t, frame_valid)
         if cfg.parameterization == "skip":
             out = self._sqrt_ab[t][:, None, None] * x_t + self._sqrt_1mab[t][:, None, None] * out
         return out
@@ -237,6 +272,16 @@ class Denoiser(nn.Module):
         if valid is not None:
             h = h * valid[..., None].to(h.dtype)
         return conv(h.transpose(1, 2)).transpose(1, 2)
+
+
+def build_denoiser(config: DenoiserConfig | None = None) -> nn.Module:
+    """The denoiser ``config.arch`` names: :class:`Denoiser` (transformer) or the 1-D conv U-Net."""
+    config = config or DenoiserConfig()
+    if config.arch == "unet":
+        from .unet import UNetDenoiser
+
+        return UNetDenoiser(config)
+    return Denoiser(config)
 
 
 def cfg_x0(

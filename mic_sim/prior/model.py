@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .denoiser import Denoiser, DenoiserConfig, cfg_x0
+from .denoiser import Denoiser, DenoiserConfig, build_denoiser, cfg_x0
 from .diffusion import GaussianDiffusion
 from .sampler import DDIMScheduler, sample_loop
 from .text import TextEncoder, get_text_encoder
@@ -237,7 +237,7 @@ class MotionPrior:
         if ckpt.get("format") != CHECKPOINT_FORMAT:
             raise ValueError(f"not a {CHECKPOINT_FORMAT} checkpoint (format={ckpt.get('format')!r})")
         config = DenoiserConfig.from_dict(ckpt["config"])
-        den = Denoiser(config)
+        den = build_denoiser(config)
         den.load_state_dict(
             {k: v.float() if v.is_floating_point() else v for k, v in ckpt["state_dict"].items()}
         )

@@ -1,0 +1,218 @@
+"""A 1-D convolutional U-Net x0 denoiser over time (GMD's TemporalUnet idea, our own small version).
+
+Why a second denoiser: the MDM-structured transformer, trained for the ~10k steps two CPU cores
+allow, never learned a gait. Its walking samples had no step rhythm at all (toes in planted contact
+in 8-21 % of frames against 97 % in real walking; docs/ARCHITECTURE.md, "The prior"). Convolutions
+over time see the neighbouring frames from the first step, and a foot contact or a step cycle is
+local temporal structure, which is what they learn first (spec PRIOR-DESIGN-REFERENCE §2, §5).
+
+Shape of the network (``DenoiserConfig(arch="unet")``):
+
+* input: Conv1d(263 -> C0, k) over the masked x_t;
+* encoder: per level ``unet_blocks`` residual blocks (conv k -> per-frame GroupNorm -> FiLM from
+  the condition -> Mish -> dropout -> zero-initialised conv k), then a stride-2 conv down;
+* bottleneck: ``unet_attn_layers`` post-norm transformer layers (sinusoidal positions of the original
+  frame index, key-padding mask) for the global structure of the motion (where it turns, when it stops);
+* decoder: nearest-neighbour x2, conv 3, concatenated skip, residual blocks;
+* output: per-frame GroupNorm -> Mish -> zero-initialised Conv1d(C0 -> 263, 1).
+
+The condition is one vector per motion: time_embed(sinusoid(t)) + embed_text(text_emb * keep), as in
+MDM's conditioning token, given to every block by FiLM (AdaGN, GMD). Normalisation is per frame
+(over channel groups, not over time) and every conv sees zeros past a motion's length, so a motion's
+output does not depend on how far its batch is padded (tested). With ``parameterization="skip"`` the
+output is x̂0 = √ᾱ_t·x_t + √(1−ᾱ_t)·net, and the zero-initialised head makes the untrained network the
+Wiener denoiser of unit-variance data.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+__all__ = ["UNetDenoiser"]
+
+
+class _FrameGroupNorm(nn.GroupNorm):
+    """GroupNorm over channel groups at each frame separately: (B, C, T) in, no statistics over time."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        b, c, t = x.shape
+        y = x.transpose(1, 2).reshape(b * t, c)
+        y = F.group_norm(y, self.num_groups, self.weight, self.bias, self.eps)
+        return y.reshape(b, t, c).transpose(1, 2)
+
+
+def _groups(c: int) -> int:
+    for g in (8, 4, 2):
+        if c % g == 0:
+            return g
+    return 1
+
+
+class _ResBlock(nn.Module):
+    def __init__(self, cin: int, cout: int, cond_dim: int, kernel: int, dropout: float):
+        super().__init__()
+        self.conv1 = nn.Conv1d(cin, cout, kernel, padding=kernel // 2)
+        self.norm1 = _FrameGroupNorm(_groups(cout), cout)
+        self.film = nn.Linear(cond_dim, 2 * cout)
+        self.drop = nn.Dropout(dropout)
+        self.conv2 = nn.Conv1d(cout, cout, kernel, padding=kernel // 2)
+        self.skip = nn.Conv1d(cin, cout, 1) if cin != cout else nn.Identity()
+        for mod in (self.film, self.conv2):  # FiLM starts at scale 1 / shift 0; the block at identity
+            nn.init.zeros_(mod.weight)
+            nn.init.zeros_(mod.bias)
+
+    def forward(self, h: torch.Tensor, cond: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        y = self.norm1(self.conv1(h * mask))
+        scale, shift = self.film(cond)[:, :, None].chunk(2, dim=1)
+        y = self.drop(F.mish(y * (1.0 + scale) + shift))
+        return self.skip(h) + self.conv2(y * mask)
+
+
+class UNetDenoiser(nn.Module):
+    """``forward(x_t (B,F,263), t (B,), text_emb (B,D), cond_mask (B,), lengths (B,))`` -> x̂0 (B,F,263).
+
+    Same call signature and conditioning rules as :class:`~mic_sim.prior.denoiser.Denoiser`.
+    """
+
+    def __init__(self, config):
+        super().__init__()
+        self.config = cfg = config
+        chans = [int(c) for c in cfg.unet_channels]
+        if len(chans) < 1 or min(chans) < 1:
+            raise ValueError(f"unet_channels must be positive, got {cfg.unet_channels}")
+        k = int(cfg.unet_kernel)
+        if k < 1 or k % 2 == 0:
+            raise ValueError(f"unet_kernel must be odd, got {k}")
+        if cfg.parameterization not in ("x0", "skip"):
+            raise ValueError(f"parameterization must be 'x0' or 'skip', got {cfg.parameterization!r}")
+        d = cfg.latent_dim
+        if d % 2:
+            raise ValueError("latent_dim must be even (sinusoidal timestep table)")
+        from .denoiser import sinusoidal_table
+        from .diffusion import cosine_betas
+
+        self.register_buffer("t_table", sinusoidal_table(1000, d), persistent=False)
+        self.time_embed = nn.Sequential(nn.Linear(d, d), nn.SiLU(), nn.Linear(d, d))
+        self.embed_text = nn.Linear(cfg.text_dim, d)
+        self.cond_act = nn.SiLU()
+        self.input_conv = nn.Conv1d(cfg.nfeats, chans[0], k, padding=k // 2)
+        nb = int(cfg.unet_blocks)
+        self.down_blocks = nn.ModuleList()
+        self.downsample = nn.ModuleList()
+        for lvl, c in enumerate(chans):
+            cin = chans[lvl - 1] if lvl else chans[0]
+            self.down_blocks.append(
+                nn.ModuleList([_ResBlock(cin if b == 0 else c, c, d, k, cfg.dropout) for b in range(nb)])
+            )
+            if lvl < len(chans) - 1:
+                self.downsample.append(nn.Conv1d(c, c, 3, stride=2, padding=1))
+        bottom = chans[-1]
+        self.attn = None
+        if cfg.unet_attn_layers:
+            if bottom % cfg.heads:
+                raise ValueError(f"bottom channels {bottom} not divisible by heads {cfg.heads}")
+            layer = nn.TransformerEncoderLayer(
+                bottom, cfg.heads, 2 * bottom, cfg.dropout, activation="gelu", batch_first=True
+            )
+            self.attn = nn.TransformerEncoder(layer, cfg.unet_attn_layers, enable_nested_tensor=False)
+            self.register_buffer("pos_table", sinusoidal_table(cfg.max_len, bottom), persistent=False)
+        self.upsample = nn.ModuleList()
+        self.up_blocks = nn.ModuleList()
+        for lvl in range(len(chans) - 2, -1, -1):
+            c, below = chans[lvl], chans[lvl + 1]
+            self.upsample.append(nn.Conv1d(below, c, 3, padding=1))
+            self.up_blocks.append(
+                nn.ModuleList([_ResBlock(2 * c if b == 0 else c, c, d, k, cfg.dropout) for b in range(nb)])
+            )
+        self.out_norm = _FrameGroupNorm(_groups(chans[0]), chans[0])
+        self.out_conv = nn.Conv1d(chans[0], cfg.nfeats, 1)
+        nn.init.zeros_(self.out_conv.weight)
+        nn.init.zeros_(self.out_conv.bias)
+        ab = torch.as_tensor(np.cumprod(1.0 - cosine_betas(1000)), dtype=torch.float32)
+        self.register_buffer("_sqrt_ab", ab.sqrt(), persistent=False)
+        self.register_buffer("_sqrt_1mab", (1.0 - ab).sqrt(), persistent=False)
+        self.levels = len(chans)
+
+    def forward(
+        self,
+        x_t: torch.Tensor,
+        t: torch.Tensor,
+        text_emb: torch.Tensor | None = None,
+        cond_mask: torch.Tensor | None = None,
+        lengths: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        cfg = self.config
+        if x_t.ndim != 3 or x_t.shape[-1] != cfg.nfeats:
+            raise ValueError(f"x_t must be (B, F, {cfg.nfeats}), got {tuple(x_t.shape)}")
+        b, f, _ = x_t.shape
+        if f > cfg.max_len:
+            raise ValueError(f"{f} frames exceed max_len {cfg.max_len}")
+        t = torch.as_tensor(t, device=x_t.device).long()
+        t = t.expand(b) if t.ndim == 0 else t
+        if t.shape != (b,):
+            raise ValueError(f"t must be a scalar or ({b},), got {tuple(t.shape)}")
+        if text_emb is None:
+            text_emb = torch.zeros(b, cfg.text_dim, device=x_t.device, dtype=x_t.dtype)
+        if text_emb.shape != (b, cfg.text_dim):
+            raise ValueError(f"text_emb must be ({b}, {cfg.text_dim}), got {tuple(text_emb.shape)}")
+        text_emb = text_emb.to(x_t.dtype)
+        if cond_mask is not None:
+            text_emb = text_emb * cond_mask.to(device=x_t.device, dtype=x_t.dtype)[:, None]
+        cond = self.cond_act(self.time_embed(self.t_table[t]) + self.embed_text(text_emb))
+
+        if cfg.mask_frames and lengths is not None:
+            lengths = torch.as_tensor(lengths, device=x_t.device)
+            valid = torch.arange(f, device=x_t.device)[None] < lengths[:, None]
+        else:
+            valid = torch.ones(b, f, dtype=torch.bool, device=x_t.device)
+        masks = [valid[:, None, :].to(x_t.dtype)]
+        for _ in range(self.levels - 1):
+            masks.append(masks[-1][:, :, ::2])
+
+        h = self.input_conv(x_t.transpose(1, 2) * masks[0])
+        skips = []
+        for lvl in range(self.levels):
+            for block in self.down_blocks[lvl]:
+                h = block(h, cond, masks[lvl])
+            if lvl < self.levels - 1:
+                skips.append(h)
+                h = self.downsample[lvl](h * masks[lvl])
+        if self.attn is not None:
+            stride = 2 ** (self.levels - 1)
+            pos = self.pos_table[torch.arange(h.shape[-1], device=h.device) * stride]
+            y = h.transpose(1, 2) + pos[None]
+            pad = ~(masks[-1][:, 0] > 0)
+            from .denoiser import _mha_fastpath
+
+            with _mha_fastpath(False):
+                y = self.attn(y, src_key_padding_mask=pad)
+            h = y.transpose(1, 2) * masks[-1]
+        for k, lvl in enumerate(range(self.levels - 2, -1, -1)):
+            skip = skips[lvl]
+            # masked again at the finer rate: nearest-neighbour copies the last valid coarse frame
+            # one fine frame past the motion's end, where an unpadded motion has the conv's zeros
+            h = F.interpolate(h, scale_factor=2.0, mode="nearest")[..., : skip.shape[-1]] * masks[lvl]
+            h = torch.cat([self.upsample[k](h), skip], dim=1)
+            for block in self.up_blocks[k]:
+                h = block(h, cond, masks[lvl])
+        out = self.out_conv(F.mish(self.out_norm(h)) * masks[0]).transpose(1, 2)
+        if cfg.parameterization == "skip":
+            out = self._sqrt_ab[t][:, None, None] * x_t + self._sqrt_1mab[t][:, None, None] * out
+        return out
+
+
+def unet_receptive_field(config) -> int:
+    """Frames on either side that one output frame sees through the convolutions alone (no attention)."""
+    k, nb, levels = int(config.unet_kernel), int(config.unet_blocks), len(config.unet_channels)
+    half = k // 2
+    rf = half  # input conv
+    for lvl in range(levels):
+        rf += 2 * nb * half * 2**lvl
+        if lvl < levels - 1:
+            rf += 2**lvl  # stride-2 conv 3
+    for lvl in range(levels - 2, -1, -1):
+        rf += 2**lvl + 2 * nb * half * 2**lvl
+    return rf

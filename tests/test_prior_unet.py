@@ -1,0 +1,119 @@
+"""The 1-D conv U-Net denoiser: dispatch, initial function, padding invariance, conditioning, round trip."""
+
+import numpy as np
+import pytest
+import torch
+
+from mic_sim.prior.denoiser import Denoiser, DenoiserConfig, build_denoiser
+from mic_sim.prior.diffusion import GaussianDiffusion
+from mic_sim.prior.model import MotionPrior
+from mic_sim.prior.text import HashTextEncoder
+from mic_sim.prior.unet import UNetDenoiser, unet_receptive_field
+
+SMALL = dict(arch="unet", latent_dim=32, text_dim=16, unet_channels=(16, 24, 32), unet_blocks=1,
+             unet_kernel=3, unet_attn_layers=1, heads=4, parameterization="skip", dropout=0.0)
+
+
+def _randomise(model: torch.nn.Module, seed: int = 0) -> torch.nn.Module:
+    """Give the zero-initialised layers weights, so the tests see a network that does something."""
+    g = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for p in model.parameters():
+            p.copy_(0.2 * torch.randn(p.shape, generator=g))
+    return model.eval()
+
+
+def test_build_denoiser_dispatches_on_arch():
+    assert isinstance(build_denoiser(DenoiserConfig(**SMALL)), UNetDenoiser)
+    assert isinstance(build_denoiser(DenoiserConfig(latent_dim=32, text_dim=16, ff_size=64)), Denoiser)
+    with pytest.raises(ValueError, match="arch"):
+        DenoiserConfig(arch="lstm")
+    with pytest.raises(ValueError, match="build_denoiser"):
+        Denoiser(DenoiserConfig(**SMALL))
+
+
+def test_old_configs_without_arch_load_as_transformer():
+    d = DenoiserConfig(latent_dim=32, text_dim=16, ff_size=64).to_dict()
+    for k in ("arch", "unet_channels", "unet_blocks", "unet_kernel", "unet_attn_layers"):
+        d.pop(k)
+    assert DenoiserConfig.from_dict(d).arch == "transformer"
+    cfg = DenoiserConfig(**SMALL)
+    assert DenoiserConfig.from_dict(cfg.to_dict()) == cfg  # lists from JSON come back as tuples
+
+
+def test_untrained_skip_unet_is_the_wiener_denoiser():
+    """Zero-initialised head: x̂0 = sqrt(ab_t) x_t, the posterior mean for unit-variance white data."""
+    model = UNetDenoiser(DenoiserConfig(**SMALL)).eval()
+    x = torch.randn(3, 37, 263)
+    t = torch.tensor([0, 400, 999])
+    ab = torch.as_tensor(GaussianDiffusion().alphas_cumprod, dtype=torch.float32)[t]
+    out = model(x, t, torch.randn(3, 16), None, torch.tensor([37, 20, 5]))
+    torch.testing.assert_close(out, ab.sqrt()[:, None, None] * x)
+
+
+@pytest.mark.parametrize("frames", [37, 64])
+def test_output_does_not_depend_on_padding(frames):
+    model = _randomise(UNetDenoiser(DenoiserConfig(**SMALL)))
+    g = torch.Generator().manual_seed(1)
+    lengths = torch.tensor([frames, frames - 11])
+    x = torch.randn(2, frames, 263, generator=g)
+    emb = torch.randn(2, 16, generator=g)
+    t = torch.tensor([10, 700])
+    out = model(x, t, emb, None, lengths)
+    # the same motions padded by 29 more frames of garbage
+    xp = torch.cat([x, 5 * torch.randn(2, 29, 263, generator=g)], dim=1)
+    xp[1, frames - 11 :] = 7.0
+    outp = model(xp, t, emb, None, lengths)
+    for b, n in enumerate(lengths.tolist()):
+        torch.testing.assert_close(outp[b, :n], out[b, :n], rtol=1e-4, atol=1e-4)
+    # and the second motion alone, unpadded
+    alone = model(x[1:, : frames - 11], t[1:], emb[1:], None, lengths[1:])
+    torch.testing.assert_close(alone[0], out[1, : frames - 11], rtol=1e-4, atol=1e-4)
+
+
+def test_condition_and_cond_mask_change_the_output():
+    model = _randomise(UNetDenoiser(DenoiserConfig(**SMALL)))
+    x = torch.randn(2, 24, 263)
+    t = torch.tensor([300, 300])
+    emb = torch.randn(2, 16)
+    a = model(x, t, emb, torch.tensor([True, True]))
+    b = model(x, t, emb, torch.tensor([True, False]))
+    torch.testing.assert_close(a[0], b[0])
+    assert (a[1] - b[1]).abs().max() > 1e-3
+    null = model(x, t, torch.zeros(2, 16), None)
+    torch.testing.assert_close(b[1], null[1])  # the null condition is the zero embedding
+
+
+def test_gradients_reach_every_parameter():
+    model = _randomise(UNetDenoiser(DenoiserConfig(**SMALL))).train()
+    x, t, lens = torch.randn(2, 20, 263), torch.tensor([5, 900]), torch.tensor([20, 13])
+    out = model(x, t, torch.randn(2, 16), None, lens)
+    out.pow(2).mean().backward()
+    missing = [n for n, p in model.named_parameters() if p.grad is None or not torch.isfinite(p.grad).all()]
+    assert not missing
+
+
+def test_prior_round_trip_with_unet():
+    den = _randomise(UNetDenoiser(DenoiserConfig(**SMALL)))
+    prior = MotionPrior(den, HashTextEncoder(16), GaussianDiffusion(), (np.zeros(263), np.ones(263)))
+    again = MotionPrior.from_state(prior.state(half=False), text_encoder=HashTextEncoder(16))
+    assert isinstance(again.denoiser, UNetDenoiser)
+    x = torch.randn(1, 30, 263)
+    t = torch.tensor([123])
+    torch.testing.assert_close(again.denoiser(x, t), den(x, t))
+    s1 = prior.sample(["walk"], [30], [0], steps=4)
+    s2 = again.sample(["walk"], [30], [0], steps=4)
+    torch.testing.assert_close(s1, s2)
+
+
+def test_receptive_field_matches_an_impulse_response():
+    cfg = DenoiserConfig(**{**SMALL, "unet_attn_layers": 0})
+    model = _randomise(UNetDenoiser(cfg))
+    frames = 129
+    x = torch.zeros(1, frames, 263)
+    base = model(x, torch.tensor([500]))
+    x[0, 64] = 1.0
+    diff = (model(x, torch.tensor([500])) - base).abs().sum(-1)[0]
+    reach = torch.nonzero(diff > 1e-7).flatten()
+    assert int(reach.max() - 64) <= unet_receptive_field(cfg)
+    assert int(64 - reach.min()) <= unet_receptive_field(cfg)
