@@ -241,3 +241,86 @@ def test_cli_train_resume_and_generate(tmp_path):
         sim = ev["simulation"][who]
         assert 0.0 <= sim["pass_rate"] <= 1.0 and sum(sim["reasons"].values()) == 2
     assert np.isfinite(ev["skating_ratio_vs_real"])
+
+
+# -- source weights, loss weights per feature group, the gait curve -------------------------------
+
+def test_source_weights_set_the_draw_probabilities():
+    rng = np.random.default_rng(0)
+    feats = [rng.normal(size=(30, 263)).astype(np.float32) for _ in range(10)]
+    caps = [["a person walks"]] * 10
+    sources = ["bandai"] * 9 + ["lowmotion"]
+    d = TrainData(feats, caps, _Stats(), HashTextEncoder(8), 8, 24, sources)
+    assert d.source_shares() == pytest.approx({"bandai": 0.9, "lowmotion": 0.1})
+    d.set_source_weights({"lowmotion": 9.0})
+    assert d.source_shares() == pytest.approx({"bandai": 0.5, "lowmotion": 0.5})
+    # the drawn crops follow them: clip 9's rows are the only ones equal to feats[9] windows
+    low = (feats[9] - 0.0) / 1.0
+    hits = total = 0
+    for step in range(40):
+        x0, lengths, _ = d.batch(0, step, 8, bucket=1)
+        for r in range(8):
+            win = x0[r, : lengths[r]].numpy()
+            total += 1
+            hits += any(np.allclose(low[s : s + len(win)], win) for s in range(len(low) - len(win) + 1))
+    assert 0.38 < hits / total < 0.62
+    with pytest.raises(ValueError, match=">= 0"):
+        d.set_source_weights({"bandai": -1})
+    with pytest.raises(ValueError, match="sources"):
+        TrainData(feats, caps, _Stats(), HashTextEncoder(8), 8, 24, sources[:3])
+
+
+def test_channel_weights_equal_weights_give_mdm_loss_and_groups_are_placed():
+    from mic_sim.prior.diffusion import GaussianDiffusion
+    from mic_sim.prior.train import channel_weights
+
+    w = channel_weights({"root": 10.0, "rot6d": 0.5, "lin_vel": 3.0})
+    assert w[0] == 10 and w[3] == 10 and w[1] == 3 and w[2] == 3  # a named part wins over "root"
+    assert (w[67:193] == 0.5).all() and (w[4:67] == 1).all() and (w[193:] == 1).all()
+    with pytest.raises(ValueError, match="unknown feature groups"):
+        channel_weights({"roots": 1.0})
+    diff = GaussianDiffusion()
+    g = torch.Generator().manual_seed(0)
+    x0 = torch.randn(3, 10, 263, generator=g)
+    noise = torch.randn(3, 10, 263, generator=g)
+    t = torch.tensor([3, 300, 900])
+    lens = torch.tensor([10, 7, 4])
+
+    def model(xt, tt):
+        return 0.5 * xt
+
+    plain = diff.training_loss(model, x0, lens, t, noise)
+    ones = diff.training_loss(model, x0, lens, t, noise, channel_weights=torch.full((263,), 4.0))
+    torch.testing.assert_close(plain, ones)
+    only_root = diff.training_loss(model, x0, lens, t, noise, channel_weights=(torch.arange(263) < 4).float())
+    xt = diff.q_sample(x0, t, noise)
+    mask = (torch.arange(10)[None] < lens[:, None]).float()
+    manual = (((0.5 * xt - x0)[..., :4] ** 2).sum(-1) * mask).sum(-1) / (mask.sum(-1) * 4)
+    torch.testing.assert_close(only_root, manual)
+
+
+def test_evaluator_curve_is_recorded_saved_and_resumed(tmp_path):
+    calls = []
+
+    def evaluator(prior):
+        calls.append(prior.info["steps"])
+        with torch.no_grad():
+            x = prior.sample(["a person does thing 0"], 6, [0], steps=2)
+        return {"ddim2": {"walk": {"mean_abs": float(x.abs().mean())}}}
+
+    cfg = TrainConfig(steps=6, batch=4, ckpt_every=100, bucket=2, warmup=2, model=dict(TINY),
+                      val_batches=0, text_encoder="hash-8", eval_every=2)
+    tr = Trainer(cfg, tiny_data(), tmp_path / "run", evaluator=evaluator)
+    tr.run(max_steps=4, progress=False)
+    assert calls == [2, 4] and [c["step"] for c in tr.curve] == [2, 4]
+    saved = json.loads((tmp_path / "run" / "gait_curve.json").read_text())
+    assert [c["step"] for c in saved] == [2, 4] and "result" in saved[0]
+    again = Trainer(cfg, tiny_data(), tmp_path / "run", evaluator=evaluator)
+    again.load()
+    again.run(progress=False)
+    assert [c["step"] for c in again.curve] == [2, 4, 6]
+    # evaluation does not perturb training: the same run without an evaluator ends in the same weights
+    plain = Trainer(TrainConfig(**{**cfg.__dict__, "eval_every": 0}), tiny_data(), tmp_path / "plain")
+    plain.run(progress=False)
+    for k, v in plain.model.state_dict().items():
+        torch.testing.assert_close(v, again.model.state_dict()[k], rtol=0, atol=0)

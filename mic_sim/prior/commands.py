@@ -35,6 +35,26 @@ def register(subparsers) -> None:
     t.add_argument(
         "--temporal-conv", type=int, default=0, help="kernel of the residual temporal convs (0: off)"
     )
+    t.add_argument("--arch", choices=["transformer", "unet"], default="transformer",
+                   help="denoiser: MDM-structured transformer (default) or the 1-D conv U-Net")
+    t.add_argument("--patch", type=int, default=None, help="transformer: frames per token (default 1)")
+    t.add_argument("--unet-channels", type=int, nargs="+", default=None,
+                   help="U-Net channels per level, full rate first (default 128 192 256)")
+    t.add_argument("--unet-blocks", type=int, default=None, help="U-Net residual blocks per level (2)")
+    t.add_argument("--unet-kernel", type=int, default=None, help="U-Net temporal kernel (default 5)")
+    t.add_argument("--unet-attn-layers", type=int, default=None,
+                   help="transformer layers at the U-Net bottleneck (default 2)")
+    t.add_argument("--group-weight", action="append", default=[], metavar="GROUP=W",
+                   help="x0-loss weight of a feature group (root, rot_vel, lin_vel, root_y, ric, rot6d, "
+                        "local_vel, foot); repeat for several")
+    t.add_argument("--source-weight", action="append", default=[], metavar="SOURCE=W",
+                   help="clip sampling weight of a data source (default 1), e.g. lowmotion=40")
+    t.add_argument("--eval-every", type=int, default=None,
+                   help="steps between gait evaluations of the EMA prior (gait_curve.json/.png; 0: off)")
+    t.add_argument("--min-len", type=int, default=None, help="shortest training crop in rows (default 40)")
+    t.add_argument("--max-len", type=int, default=None, help="longest training crop in rows (default 196)")
+    t.add_argument("--full-clip-prob", type=float, default=None,
+                   help="probability of training on the whole clip instead of a crop (default 0.5)")
     t.add_argument(
         "--loss-weighting",
         choices=["x0", "v"],
@@ -117,6 +137,16 @@ def _train(args: argparse.Namespace) -> int:
         ]:
             if val is not None:
                 mdict[key] = val
+        for key, val in [
+            ("patch", args.patch),
+            ("unet_channels", args.unet_channels),
+            ("unet_blocks", args.unet_blocks),
+            ("unet_kernel", args.unet_kernel),
+            ("unet_attn_layers", args.unet_attn_layers),
+        ]:
+            if val is not None:
+                mdict[key] = val
+        mdict["arch"] = args.arch
         if args.no_mask_frames:
             mdict["mask_frames"] = False
         mdict["parameterization"] = args.parameterization
@@ -135,6 +165,14 @@ def _train(args: argparse.Namespace) -> int:
         cfg.velocity_weight = args.velocity_weight
         if args.warmup is not None:
             cfg.warmup = args.warmup
+        cfg.group_weights = _pairs(args.group_weight, "--group-weight")
+        cfg.source_weights = _pairs(args.source_weight, "--source-weight")
+        for key, val in [("min_len", args.min_len), ("max_len", args.max_len),
+                         ("full_clip_prob", args.full_clip_prob)]:
+            if val is not None:
+                setattr(cfg, key, val)
+    if args.eval_every is not None:
+        cfg.eval_every = args.eval_every
     enc = make_text_encoder(cfg.text_encoder, cache_path=out / "text_cache.pt")
     cfg.model["text_dim"] = enc.dim
     stats = FeatureStats.load(data_dir / "stats.npz")
@@ -149,7 +187,8 @@ def _train(args: argparse.Namespace) -> int:
         m = json.loads((data_dir / "manifest.json").read_text())
         manifest = {"splits": m.get("splits"), "sources": sorted(m.get("sources", {}))}
     info = {
-        "data_dir": str(data_dir.resolve()),
+        # the folder's name only: a checkpoint must not carry this machine's paths
+        "data_dir": data_dir.resolve().name,
         "dataset": manifest,
         "train_clips": len(train),
         "train_clips_dropped_short": train.dropped,
@@ -157,7 +196,15 @@ def _train(args: argparse.Namespace) -> int:
         "text_encoder": enc.name,
         "threads": args.threads,
     }
-    trainer = Trainer(cfg, train, out, val, stats=stats, text_encoder=enc, info=info)
+    evaluator = None
+    if cfg.eval_every:
+        from .gait_eval import gait_eval
+
+        def evaluator(prior):
+            return gait_eval(prior)
+
+    trainer = Trainer(cfg, train, out, val, stats=stats, text_encoder=enc, info=info, evaluator=evaluator)
+    trainer.info["source_shares"] = {k: round(v, 4) for k, v in train.source_shares().items()}
     if args.init_from and not args.resume:
         trainer.init_from(args.init_from)
     if args.resume:
@@ -173,6 +220,20 @@ def _train(args: argparse.Namespace) -> int:
     )
     print(f"stopped at step {trainer.step}/{cfg.steps}; prior: {out / 'prior.pt'}")
     return 0
+
+
+def _pairs(items: list[str], flag: str) -> dict[str, float]:
+    """["a=1.5", "b=2"] -> {"a": 1.5, "b": 2.0}, with a clear message for a malformed item."""
+    out = {}
+    for item in items:
+        name, sep, val = item.partition("=")
+        try:
+            if not sep or not name:
+                raise ValueError
+            out[name] = float(val)
+        except ValueError:
+            raise SystemExit(f"error: {flag} takes NAME=NUMBER, got {item!r}") from None
+    return out
 
 
 def _speed(args: argparse.Namespace) -> int:

@@ -117,8 +117,12 @@ class GaussianDiffusion:
         noise: torch.Tensor,
         weighting: str = "x0",
         extra: Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor] | None = None,
+        channel_weights: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """Masked MSE on x0 over the valid frames, normalised by (#valid frames × D) (MDM `masked_l2`).
+
+        ``channel_weights`` (D,) >= 0 weight the squared error per channel; the sum is then divided by
+        Σ w instead of D, so equal weights give MDM's loss exactly.
 
         ``weighting="v"`` multiplies sample b's loss by 1 / (1 − ᾱ_t) (= SNR + 1): for the "skip"
         parameterisation this is the v-prediction loss, which trains the correction head uniformly
@@ -131,8 +135,16 @@ class GaussianDiffusion:
         x_t = self.q_sample(x0, t, noise)
         pred = model_fn(x_t, t)
         mask = frame_mask(lengths, x0.shape[1], x0.shape[0], x0.device).to(pred.dtype)
-        se = ((pred - x0) ** 2).sum(-1) * mask
-        loss = se.sum(-1) / (mask.sum(-1) * x0.shape[-1])
+        if channel_weights is None:
+            se = ((pred - x0) ** 2).sum(-1) * mask
+            denom = x0.shape[-1]
+        else:
+            w = torch.as_tensor(channel_weights, dtype=pred.dtype, device=pred.device)
+            if w.shape != (x0.shape[-1],) or (w < 0).any() or w.sum() <= 0:
+                raise ValueError(f"channel_weights must be ({x0.shape[-1]},), >= 0 and not all 0")
+            se = (((pred - x0) ** 2) * w).sum(-1) * mask
+            denom = w.sum()
+        loss = se.sum(-1) / (mask.sum(-1) * denom)
         if weighting == "v":
             loss = loss / (1.0 - self._ab(t, loss))
         elif weighting != "x0":

@@ -60,3 +60,46 @@ def plot_motion(
     fig.savefig(path, dpi=90)
     plt.close(fig)
     return path
+
+
+# (measure, label, the real-walking reference and the issue's bar, drawn as lines)
+_GAIT_PANELS = (
+    ("planted_share", "planted share ↑", 0.6),
+    ("stance_slide", "stance slide ↓", 0.12),
+    ("skating_ratio", "skating ratio ↓", 0.30),
+    ("bone_dev_p95", "bone deviation p95 ↓", 0.10),
+)
+
+
+def plot_gait_curve(curve: list[dict], path: str | os.PathLike) -> Path:
+    """Gait measures of the EMA prior against training steps, one panel per measure, one line per
+    (DDIM steps, prompt group); the dashed line is the target (issue #17's bar)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    steps = [c["step"] for c in curve]
+    fig, axes = plt.subplots(1, len(_GAIT_PANELS), figsize=(4 * len(_GAIT_PANELS), 3.4))
+    first = curve[0]["result"]
+    styles = {}
+    for i, sk in enumerate(first):
+        for j, group in enumerate(g for g in first[sk] if isinstance(first[sk][g], dict)):
+            if group.startswith("walk") or group == "run":
+                styles[(sk, group)] = dict(color=f"C{j}", ls="-" if i == len(first) - 1 else ":")
+    for ax, (key, label, bar) in zip(axes, _GAIT_PANELS):
+        for (sk, group), st in styles.items():
+            ys = [c["result"].get(sk, {}).get(group, {}).get(key, np.nan) for c in curve]
+            ax.plot(steps, ys, marker="o", ms=3, label=f"{group} {sk}", **st)
+        ax.axhline(bar, color="k", ls="--", lw=0.8)
+        ax.set_title(label, fontsize=10)
+        ax.set_xlabel("training step")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    path = Path(path)
+    tmp = path.with_name(path.stem + ".tmp.png")
+    fig.savefig(tmp, dpi=90)
+    plt.close(fig)
+    os.replace(tmp, path)
+    return path

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .denoiser import Denoiser, DenoiserConfig
+from .denoiser import Denoiser, DenoiserConfig, build_denoiser
 from .diffusion import GaussianDiffusion
 from .geometric import GeometricLoss
 from .model import MotionPrior
@@ -51,6 +51,15 @@ class TrainConfig:
     loss_weighting: str = "x0"  # "x0" (MDM) or "v" (x0 MSE / (1 - ab_t); see GaussianDiffusion.training_loss)
     foot_contact_weight: float = 0.0  # MDM's L_foot on decoded joints, (m/s)^2 (prior/geometric.py)
     velocity_weight: float = 0.0  # MDM's L_vel on decoded joints, (m/s)^2
+    # Clip sampling weight per data source (default 1): a clip of source s is drawn with probability
+    # proportional to source_weights.get(s, 1). The crawl / duck / get-up clips are well under 1 % of
+    # the minutes, so without oversampling the prior would see them a few times in a whole run.
+    source_weights: dict = field(default_factory=dict)
+    # Loss weight per feature group of the x0 MSE (motion.features.FEATURE_SLICES names, plus "root"
+    # for rot_vel + lin_vel + root_y); unnamed groups weigh 1. The decode uses only the root and ric
+    # channels, 67 of 263, and errors of the 3 root-velocity channels integrate over the motion.
+    group_weights: dict = field(default_factory=dict)
+    eval_every: int = 0  # steps between gait evaluations of the EMA model (0: never; see prior/gait_eval.py)
     model: dict = field(default_factory=lambda: DenoiserConfig().to_dict())
 
     @classmethod
@@ -76,7 +85,10 @@ class TrainData:
         text_encoder: TextEncoder,
         min_len: int = 40,
         max_len: int = 196,
+        sources: list[str] | None = None,
     ):
+        if sources is not None and len(sources) != len(features):
+            raise ValueError(f"{len(sources)} sources for {len(features)} clips")
         keep = [k for k, f in enumerate(features) if len(f) >= min_len and len(captions[k]) > 0]
         if not keep:
             raise ValueError(f"no clip has >= {min_len} feature rows and a caption")
@@ -92,6 +104,28 @@ class TrainData:
         self.text_emb = text_encoder.encode(uniq).float()
         self.lengths = np.array([len(c) for c in self.clips])
         self.min_len, self.max_len = min_len, max_len
+        self.sources = [sources[k] for k in keep] if sources is not None else ["unknown"] * len(keep)
+        self.probs: np.ndarray | None = None  # clip sampling probabilities; None = uniform
+
+    def set_source_weights(self, weights: dict[str, float]) -> None:
+        """Draw clips with probability proportional to ``weights.get(source, 1)`` (see TrainConfig)."""
+        if not weights:
+            self.probs = None
+            return
+        if any(float(v) < 0 for v in weights.values()):
+            raise ValueError(f"source weights must be >= 0, got {weights}")
+        w = np.array([float(weights.get(s, 1.0)) for s in self.sources])
+        if w.sum() <= 0:
+            raise ValueError(f"source weights {weights} leave no clip to draw")
+        self.probs = w / w.sum()
+
+    def source_shares(self) -> dict[str, float]:
+        """Expected share of the drawn clips per source under the current weights."""
+        p = self.probs if self.probs is not None else np.full(len(self.clips), 1.0 / len(self.clips))
+        out: dict[str, float] = {}
+        for s, q in zip(self.sources, p):
+            out[s] = out.get(s, 0.0) + float(q)
+        return dict(sorted(out.items()))
 
     @classmethod
     def from_dir(cls, data_dir, split: str, text_encoder: TextEncoder, min_len=40, max_len=196) -> TrainData:
@@ -103,7 +137,7 @@ class TrainData:
 
         ds = MotionDataset(data_dir, split)
         stats = FeatureStats.load(Path(data_dir) / "stats.npz")
-        return cls(ds.feature_list(), ds.captions, stats, text_encoder, min_len, max_len)
+        return cls(ds.feature_list(), ds.captions, stats, text_encoder, min_len, max_len, ds.sources)
 
     def __len__(self) -> int:
         return len(self.clips)
@@ -113,7 +147,10 @@ class TrainData:
         chunk, k = divmod(step, bucket)
         rng = np.random.default_rng([abs(seed), chunk, 7])
         n = batch * bucket
-        clip = rng.integers(0, len(self.clips), n)
+        if self.probs is None:
+            clip = rng.integers(0, len(self.clips), n)
+        else:
+            clip = rng.choice(len(self.clips), size=n, p=self.probs)
         clen = np.minimum(self.lengths[clip], self.max_len)
         lo = np.minimum(self.min_len, clen)
         crop = rng.integers(lo, clen + 1)
@@ -133,6 +170,22 @@ class TrainData:
             torch.from_numpy(length[sel].astype(np.int64)),
             self.text_emb[torch.as_tensor([cap[j] for j in sel])],
         )
+
+
+def channel_weights(group_weights: dict[str, float], dim: int = 263) -> torch.Tensor:
+    """(263,) loss weights from per-group weights (see ``TrainConfig.group_weights``)."""
+    from mic_sim.motion.features import FEATURE_SLICES
+
+    slices = {**FEATURE_SLICES, "root": slice(0, 4)}
+    unknown = set(group_weights) - set(slices)
+    if unknown:
+        raise ValueError(f"unknown feature groups {sorted(unknown)}; known: {sorted(slices)}")
+    w = torch.ones(dim)
+    for name in sorted(group_weights, key=lambda n: n != "root"):  # "root" first, named parts win
+        w[slices[name]] = float(group_weights[name])
+    if (w < 0).any() or w.sum() <= 0:
+        raise ValueError(f"group weights {group_weights} must be >= 0 and not all 0")
+    return w
 
 
 def _lr_at(cfg: TrainConfig, step: int) -> float:
@@ -182,8 +235,13 @@ class Trainer:
         stats=None,
         text_encoder: TextEncoder | None = None,
         info: dict | None = None,
+        evaluator=None,
     ):
+        """``evaluator(prior) -> dict`` (e.g. ``prior.gait_eval.gait_eval``) runs on the EMA prior every
+        ``cfg.eval_every`` steps; its results, keyed by step, are the curve in ``gait_curve.json``."""
         self.cfg, self.data, self.val = cfg, data, val_data
+        self.evaluator = evaluator
+        data.set_source_weights(cfg.source_weights)
         self.out = Path(out_dir)
         self.stats = stats
         self.text_encoder = text_encoder or get_text_encoder(cfg.text_encoder)
@@ -194,8 +252,8 @@ class Trainer:
             raise ValueError(f"model text_dim {mcfg.text_dim} != text embeddings {data.text_emb.shape[1]}")
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(_seed_of(cfg.seed, 0xC0FFEE))
-            self.model = Denoiser(mcfg)
-        self.ema = Denoiser(mcfg).eval()
+            self.model = build_denoiser(mcfg)
+        self.ema = build_denoiser(mcfg).eval()
         self.ema.load_state_dict(self.model.state_dict())
         for p in self.ema.parameters():
             p.requires_grad_(False)
@@ -207,8 +265,10 @@ class Trainer:
             self.geometric = GeometricLoss(
                 stats.mean, stats.std, cfg.foot_contact_weight, cfg.velocity_weight
             )
+        self.channel_weights = channel_weights(cfg.group_weights) if cfg.group_weights else None
         self.step = 0
         self.rows: list[dict] = []
+        self.curve: list[dict] = []  # {"step", "elapsed_s", "eval_s", "result"} of the evaluator
         self.elapsed = 0.0
         self._stop = False
 
@@ -235,6 +295,7 @@ class Trainer:
                     noise,
                     cfg.loss_weighting,
                     extra=self.geometric,
+                    channel_weights=self.channel_weights,
                 ).mean()
             self.opt.zero_grad(set_to_none=True)
             loss.backward()
@@ -268,6 +329,18 @@ class Trainer:
             )
         return float(np.mean(losses))
 
+    def evaluate(self) -> dict:
+        """Run the evaluator on the EMA prior now and append the result to the curve."""
+        if self.evaluator is None:
+            raise ValueError("no evaluator was given to the Trainer")
+        t0 = time.time()
+        with torch.random.fork_rng(devices=[]):  # sampling must not move the training RNG state
+            result = self.evaluator(self.prior())
+        self.curve = [c for c in self.curve if c["step"] != self.step]
+        self.curve.append({"step": self.step, "elapsed_s": round(self.elapsed, 1),
+                           "eval_s": round(time.time() - t0, 1), "result": result})
+        return result
+
     # -- persistence --------------------------------------------------------------------------
     def prior(self) -> MotionPrior:
         info = {
@@ -283,7 +356,7 @@ class Trainer:
             "train_wall_s": self.elapsed,
             "weights": "EMA",
         }
-        den = Denoiser(self.ema.config)
+        den = build_denoiser(self.ema.config)
         den.load_state_dict(self.ema.state_dict())
         return MotionPrior(den, self.text_encoder, self.diffusion, self.stats, info)
 
@@ -298,6 +371,7 @@ class Trainer:
             "ema": self.ema.state_dict(),
             "opt": self.opt.state_dict(),
             "rows": self.rows,
+            "curve": self.curve,
             "prior": self.prior().state(half=False),
         }
         tmp = self.out / "last.pt.tmp"
@@ -314,6 +388,14 @@ class Trainer:
                 plot_loss_curve(self.rows, self.out / "loss.png")
             except Exception as err:  # a plotting failure must not kill a long run
                 print(f"warning: loss plot failed: {err}")
+        if self.curve:
+            write_json(self.out / "gait_curve.json", self.curve)
+            try:
+                from .plotting import plot_gait_curve
+
+                plot_gait_curve(self.curve, self.out / "gait_curve.png")
+            except Exception as err:
+                print(f"warning: gait curve plot failed: {err}")
 
     def load(self, path=None) -> None:
         path = Path(path or self.out / "last.pt")
@@ -327,6 +409,7 @@ class Trainer:
         self.ema.load_state_dict(ckpt["ema"])
         self.opt.load_state_dict(ckpt["opt"])
         self.step, self.elapsed, self.rows = int(ckpt["step"]), float(ckpt["elapsed"]), list(ckpt["rows"])
+        self.curve = list(ckpt.get("curve", []))
 
     def init_from(self, path) -> None:
         """Warm start: copy model and EMA weights of another training checkpoint (same shapes); the
@@ -345,7 +428,7 @@ class Trainer:
                     f"init_from: incompatible weights (missing {missing}, unexpected {unexpected})"
                 )
         self.info["init_from"] = {
-            "path": str(path),
+            "path": Path(path).name,  # no machine paths in a shipped checkpoint
             "step": int(ckpt["step"]),
             "model": ckpt["train_config"]["model"],
         }
@@ -383,7 +466,11 @@ class Trainer:
                 self.rows.append(row)
                 bar.update(1)
                 bar.set_postfix(loss=f"{loss:.4f}", lr=f"{row['lr']:.1e}")
-                if self.step % self.cfg.ckpt_every == 0 or self.step == end:
+                every = self.cfg.eval_every
+                evaluate = bool(self.evaluator and every and self.step % every == 0)
+                if evaluate:
+                    self.evaluate()
+                if evaluate or self.step % self.cfg.ckpt_every == 0 or self.step == end:
                     row["val_loss"] = self.val_loss()
                     self.save()
                 if time_budget_s is not None and time.time() - t_start > time_budget_s:
