@@ -35,7 +35,34 @@ def test_open_calibration_and_terms():
     cal = open_calibration(Calibration())
     for _, fld, floor in TERMS:
         assert getattr(cal, fld) == float("inf") and floor > 0
-    assert set(EXPECTED) == {"floating", "sunk", "skating", "jitter", "teleport", "lean", "frozen"}
+    assert set(EXPECTED) == {"floating", "sunk", "skating", "jitter", "teleport", "lean", "frozen", "hover",
+                             "slow-fall", "long-flight"}
+    assert ("flight", "flight", 0.03) in TERMS
+
+
+def test_airborne_corruptions_lift_the_whole_body_for_part_of_the_clip():
+    """hover / slow-fall / long-flight raise every joint by the same offset, only inside a window of
+    0.5-1.15 s away from the clip's ends; hover holds 0.15-0.3 m, slow-fall sinks at a constant speed,
+    long-flight is a parabola under g / 4 (the apex of a flight half as long)."""
+    x = squat(120, depth=0.3)
+    heights = {"hover": (0.15, 0.3), "slow-fall": (0.25, 0.4), "long-flight": (0.13, 0.31)}
+    for kind, (lo, hi) in heights.items():
+        for seed in range(3):
+            dy = corrupt(x, kind, np.random.default_rng(seed)) - x
+            np.testing.assert_allclose(dy[..., (0, 2)], 0.0, atol=1e-6)
+            lift = dy[:, 0, 1]
+            assert np.allclose(dy[..., 1], lift[:, None], atol=1e-5)  # the whole body, rigidly
+            up = np.flatnonzero(lift > 1e-6)
+            assert lift[: 120 // 6].max() < 1e-6 and lift[-(120 // 6):].max() < 1e-6, kind
+            assert 0.45 <= len(up) / 20 <= 1.2 and np.all(np.diff(up) == 1), (kind, len(up))
+            assert lo - 1e-6 <= lift.max() <= hi + 1e-6, (kind, lift.max())
+            if kind == "slow-fall":  # after the rise, a constant sinking speed: no acceleration
+                top = int(np.argmax(lift))
+                v = np.diff(lift[top:up[-1] + 1])
+                np.testing.assert_allclose(v, v[0], atol=1e-6)
+            if kind == "long-flight":
+                tau = len(up) / 20
+                np.testing.assert_allclose(lift.max(), 9.81 / 4 * tau ** 2 / 8, rtol=0.05)
 
 
 def test_calibration_file_roundtrip(tmp_path):

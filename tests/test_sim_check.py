@@ -232,3 +232,79 @@ def test_upsample_kernel_is_bitwise_the_numpy_interpolation():
     assert np.array_equal(control[..., 2:20:3], want)
     assert not control[..., 0].any() and not control[..., 3].any()  # nothing else written
     assert np.array_equal(C._upsample(X, k), want)
+
+
+def _hop(x: np.ndarray, start: int, frames: int, gravity: float) -> np.ndarray:
+    """``x`` with the whole body lifted along a parabola of ``frames`` frames under ``gravity``."""
+    tau = frames / 20.0
+    u = (np.arange(frames) + 0.5) / frames
+    y = x.copy()
+    y[start:start + frames, :, 1] += (4.0 * gravity * tau ** 2 / 8.0 * u * (1.0 - u))[:, None]
+    return y
+
+
+def test_ballistic_fit_and_runs():
+    """A free-fall parabola (any start, any velocity) fits exactly; a body held still in the air for
+    0.5 s (10 frames) is ~0.09 m RMS from every free fall (0.365 tau^2 for g = 9.81); runs are
+    [start, end) ranges."""
+    from mic_sim.sim.check import ballistic_fit, runs
+
+    t = np.arange(12) / 20.0
+    com = np.stack([0.3 + 1.2 * t, -0.4 * t, 1.0 + 2.0 * t - 0.5 * 9.81 * t ** 2], axis=1)
+    assert ballistic_fit(com).max() < 1e-9
+    still = np.tile([0.0, 0.0, 1.2], (10, 1))
+    assert np.sqrt(np.mean(ballistic_fit(still) ** 2)) == pytest.approx(0.365 * 0.5 ** 2, rel=0.05)
+    assert ballistic_fit(still[:2]).tolist() == [0.0, 0.0]
+    assert runs(np.array([0, 1, 1, 0, 1, 0, 0, 1], bool)) == [(1, 3), (4, 5), (7, 8)]
+    assert runs(np.zeros(4, bool)) == []
+
+
+def test_flight_fails_a_hover_and_a_long_hop_but_not_a_ballistic_hop(check):
+    """Lifted whole for 0.8 s (lowest point 0.2 m up) the body fails "flight", and the diagnostics name
+    the frames; so does a hop of 0.8 s as high as a 0.4 s one (g / 4). A hop of 0.45 s under g follows
+    free fall: its flight ratio stays far below 1, whatever the other terms say of a rigid body that
+    takes off without bending its legs."""
+    base = squat(80, depth=0.1)
+    hover = base.copy()
+    hover[30:46, :, 1] += 0.2
+    moon = _hop(base, 30, 16, 9.81 / 4)
+    hop = _hop(base, 30, 9, 9.81)
+    res = check(np.stack([base, hover, moon, hop]))
+    ok, hov, mn, hp = res
+    assert ok.passed and ok.diagnostics["stats"]["flight"] == 0.0
+    for r in (hov, mn):
+        assert not r.passed and r.reason == "flight", (r.reason, r.diagnostics["ratios"])
+        frames = r.diagnostics["flight_frames"]
+        assert frames.size >= 8 and 30 <= frames.min() and frames.max() < 46
+        assert r.diagnostics["airborne"][frames].all() and not r.diagnostics["airborne"][:25].any()
+        assert r.diagnostics["stats"]["longest_flight_s"] >= 0.4
+    assert hp.diagnostics["ratios"]["flight"] < 0.3 and hp.diagnostics["stats"]["longest_flight_s"] >= 0.2
+    assert hp.diagnostics["flight_frames"].size == 0
+
+
+def test_a_body_held_by_a_scene_piece_is_not_in_flight():
+    """The same 0.8 s hover with the hands at a bar (the reference within a few cm of it) is supported:
+    no airborne frame there, so no flight failure; the pieces measure distances to their surfaces."""
+    from mic_sim.sim import Barrier, Wall
+
+    base = squat(80, depth=0.1)
+    hover = base.copy()
+    hover[30:46, :, 1] += 0.2
+    hand = hover[38, 20]
+    bar = Barrier(x=float(hand[0]), z=float(hand[2]), height=float(hand[1]) + 0.05, radius=0.03, length=1.0)
+    assert bar.surface_distance(hand[None])[0] == pytest.approx(0.02, abs=1e-6)
+    wall = Wall(plane=(0.0, 0.0, 1.0, -2.0), side=-1, offset=0.05)
+    assert wall.surface_distance(np.array([[0.0, 1.0, 1.5], [0.0, 1.0, 2.1]])) == pytest.approx([0.55, -0.05])
+    free = SimulationCheck()(hover[None])[0]
+    held = SimulationCheck(scene=bar)(hover[None])[0]
+    assert free.reason == "flight"
+    assert held.diagnostics["airborne"][34:42].sum() == 0 and held.diagnostics["ratios"]["flight"] < 1.0
+
+
+def test_floating_names_a_body_in_the_air_most_of_the_time_flight_one_in_the_air_part_time(check, natural):
+    """Both terms fail on a body lifted for the whole clip: the reason is floating, as before the flight
+    test; lifted for a third of it, flight."""
+    rng = np.random.default_rng(0)
+    res = check(np.stack([corrupt(natural, "floating", rng), corrupt(natural, "frozen", rng)]))
+    assert [r.reason for r in res] == ["floating", "floating"]
+    assert all(r.diagnostics["ratios"]["flight"] >= 1.0 for r in res)

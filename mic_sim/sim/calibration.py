@@ -12,6 +12,12 @@ clips, a corruption suite, each corruption expected to fail with its own reason(
   teleport (1 m horizontal jump mid-clip) -> fell | residual-exceeded
   lean (constant 25 deg forward over the toes) -> residual-exceeded | fell
   frozen (pose held 0.3 m in the air from a third of the clip on) -> floating
+  hover (the motion lifted 0.15-0.3 m for 0.5-0.8 s, rising and settling in 0.1 s) -> flight
+  slow-fall (lifted 0.25-0.4 m in 0.15 s, then sinking back at a constant speed over 0.6-1 s) -> flight
+  long-flight (a hop of 0.7-1 s as high as a hop of half that time: under g / 4) -> flight
+
+The three airborne corruptions lift the whole body over part of the clip only, so its mean height
+(floating) stays within the natural range: only the ballistics of the airborne interval give them away.
 """
 
 from __future__ import annotations
@@ -34,6 +40,7 @@ TERMS = (
     ("penetration", "penetration", 0.03),
     ("floating", "floating", 0.03),
     ("skating", "skating", 0.10),
+    ("flight", "flight", 0.03),
 )
 
 EXPECTED = {
@@ -44,7 +51,30 @@ EXPECTED = {
     "teleport": {"fell", "residual-exceeded"},
     "lean": {"residual-exceeded", "fell"},
     "frozen": {"floating"},
+    "hover": {"flight"},
+    "slow-fall": {"flight"},
+    "long-flight": {"flight"},
 }
+
+
+def _lift(x: np.ndarray, dy: np.ndarray) -> np.ndarray:
+    """``x`` with every joint raised by ``dy (T,)`` metres."""
+    y = x.copy()
+    y[..., 1] += dy[:, None]
+    return y
+
+
+def _window(T: int, seconds: float, rng: np.random.Generator, fps: float) -> tuple[int, int]:
+    """A window of ``seconds`` (at most half the clip) placed at random away from the clip's ends."""
+    n = int(np.clip(round(seconds * fps), 3, max(3, T // 2)))
+    lo, hi = T // 6, max(T // 6 + 1, T - n - T // 6)
+    s = int(rng.integers(lo, hi)) if hi > lo else 0
+    return s, min(T, s + n)
+
+
+def _ramp(n: int) -> np.ndarray:
+    """0 -> 1 over n + 1 frames, cosine-shaped (its first value 0 excluded: ``(n,)``)."""
+    return 0.5 * (1.0 - np.cos(np.pi * np.arange(1, n + 1) / n))
 
 
 def open_calibration(base: Calibration | None = None) -> Calibration:
@@ -104,6 +134,31 @@ def corrupt(x: np.ndarray, kind: str, rng: np.random.Generator, fps: float = sk.
     elif kind == "frozen":
         k = max(1, T // 3)
         x[k:] = x[k] + np.array([0.0, 0.3, 0.0])
+    elif kind == "hover":
+        s, e = _window(T, rng.uniform(0.5, 0.8), rng, fps)
+        h, n = rng.uniform(0.15, 0.3), max(1, int(round(0.1 * fps)))
+        m = min(n, (e - s) // 2)
+        dy = np.zeros(T)
+        dy[s:e] = h
+        dy[s:s + m] = h * _ramp(n)[:m]
+        dy[e - m:e] = h * _ramp(n)[:m][::-1]
+        x = _lift(x, dy)
+    elif kind == "slow-fall":
+        s, e = _window(T, rng.uniform(0.75, 1.15), rng, fps)
+        h, n = rng.uniform(0.25, 0.4), max(1, int(round(0.15 * fps)))
+        dy = np.zeros(T)
+        rise = h * _ramp(n)[: e - s]
+        dy[s:s + len(rise)] = rise
+        k = s + len(rise)
+        dy[k:e] = h * (1.0 - np.arange(1, e - k + 1) / (e - k + 1))  # constant speed: no acceleration
+        x = _lift(x, dy)
+    elif kind == "long-flight":
+        s, e = _window(T, rng.uniform(0.7, 1.0), rng, fps)
+        tau = (e - s) / fps
+        u = (np.arange(s, e) - s + 0.5) / (e - s)
+        dy = np.zeros(T)
+        dy[s:e] = 4.0 * (9.81 / 4.0) * tau ** 2 / 8.0 * u * (1.0 - u)  # apex g' tau^2 / 8, g' = g / 4
+        x = _lift(x, dy)
     else:
         raise ValueError(f"unknown corruption {kind!r}")
     return x.astype(np.float32)

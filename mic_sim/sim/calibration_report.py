@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import time
 from pathlib import Path
 
@@ -27,6 +28,47 @@ def _clips(data_dir, split: str, n: int, rng: np.random.Generator) -> tuple[list
     return clips, ids
 
 
+# Captions of real clips that leave the floor (or nearly): they must keep passing the flight test.
+AIRBORNE_CAPTIONS = re.compile(r"\b(jump|hop|leap|run|jog|dash|sprint|skip)")
+
+
+def _airborne_clips(data_dir, splits=("test", "val")) -> tuple[list[np.ndarray], list[str], list[str]]:
+    """Every clip of ``splits`` (mirrors included) whose captions say it runs, jumps, dashes, ..."""
+    from mic_sim.data import MotionDataset
+
+    clips, ids, captions = [], [], []
+    for split in splits:
+        ds = MotionDataset(data_dir, split)
+        for k in range(len(ds)):
+            if AIRBORNE_CAPTIONS.search(" ".join(ds.captions[k]).lower()):
+                c = ds[k]
+                clips.append(np.asarray(c.joints, dtype=np.float32))
+                ids.append(c.id)
+                captions.append(c.captions[0])
+    return clips, ids, captions
+
+
+def validate_airborne(data_dir, cal) -> dict:
+    """Pass rate and reasons of the real running / jumping clips (test + val), with each clip's
+    longest airborne interval and flight statistic."""
+    from mic_sim.sim.calibration import _count, _run
+    from mic_sim.sim.check import SimulationCheck
+
+    clips, ids, captions = _airborne_clips(data_dir)
+    res = _run(SimulationCheck(calibration=cal), clips) if clips else []
+    per = [{"id": i, "caption": c, "passed": r.passed, "reason": r.reason, "score": r.score,
+            "longest_flight_s": r.diagnostics.get("stats", {}).get("longest_flight_s", 0.0),
+            "flight": r.diagnostics.get("stats", {}).get("flight", 0.0)}
+           for i, c, r in zip(ids, captions, res)]
+    jumps = [p for p in per if re.search(r"\b(jump|hop|leap)", p["caption"].lower())]
+    return {"n": len(per), "pass_rate": float(np.mean([p["passed"] for p in per])) if per else float("nan"),
+            "reasons": _count([p["reason"] for p in per]) if per else {},
+            "n_jump": len(jumps), "jump_passed": int(sum(p["passed"] for p in jumps)),
+            "airborne_0.3s": int(sum(p["longest_flight_s"] >= 0.3 for p in per)),
+            "airborne_0.3s_passed": int(sum(p["passed"] for p in per if p["longest_flight_s"] >= 0.3)),
+            "clips": per}
+
+
 def run_calibration(data_dir, out_dir: Path, n_train: int = 300, n_test: int = 200, seed: int = 0,
                     package_file="default", q: float = 99.0, margin: float = 1.1) -> dict:
     rng = np.random.default_rng(seed)
@@ -37,6 +79,7 @@ def run_calibration(data_dir, out_dir: Path, n_train: int = 300, n_test: int = 2
     cal, train_stats = calibrate(train, q=q, margin=margin)
     t1 = time.time()
     val = validate(test, cal, rng)
+    val["airborne_real"] = validate_airborne(data_dir, cal)
     t2 = time.time()
     extra = {
         "data": str(data_dir), "seed": seed, "n_train": len(train), "n_test": len(test),
@@ -74,9 +117,12 @@ def _plot(stats: dict, cal, val: dict, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     names = [t for t in TERMS if t[0] != "residual_saturation"]
-    fig, axes = plt.subplots(3, 3, figsize=(16, 12))
+    rows = (len(names) + 1 + 2) // 3
+    fig, axes = plt.subplots(rows, 3, figsize=(16, 4 * rows))
     groups = list(stats)
-    colors = plt.cm.tab10(np.linspace(0, 1, 10))
+    colors = plt.cm.tab20(np.linspace(0, 1, 20))
+    for ax in axes.flat[len(names):-1]:
+        ax.set_visible(False)
     for ax, (name, fld, _) in zip(axes.flat[:-1], names):
         for gi, g in enumerate(groups):
             v = stats[g][name]
@@ -84,7 +130,7 @@ def _plot(stats: dict, cal, val: dict, path: Path) -> None:
             if v.size == 0:
                 continue
             y = np.full(v.size, gi) + np.random.default_rng(gi).uniform(-0.3, 0.3, v.size)
-            ax.scatter(np.maximum(v, 1e-4), y, s=6, color=colors[gi % 10], alpha=0.6)
+            ax.scatter(np.maximum(v, 1e-4), y, s=6, color=colors[gi % 20], alpha=0.6)
         ax.axvline(getattr(cal, fld), color="k", ls="--", lw=1)
         ax.set_xscale("log")
         ax.set_yticks(range(len(groups)))
@@ -121,7 +167,7 @@ def _markdown(path: Path, cal, val: dict, extra: dict, t_cal: float, t_val: floa
         lines.append(f"| {name} | {getattr(cal, fld):.4g} | {p[50]:.4g} | {p[90]:.4g} | {p[95]:.4g} "
                      f"| {p[99]:.4g} |")
     nat = val["natural"]
-    lines += ["", f"**Natural TEST clips: pass rate {nat['pass_rate']:.3f}** (n = {nat['n']}, goal >= 0.90); "
+    lines += ["", f"**Natural TEST clips: pass rate {nat['pass_rate']:.3f}** (n = {nat['n']}, goal >= 0.93); "
               f"reasons {nat['reasons']}", "",
               "| corruption | rejected | right reason | right reason (natural passed) | expected | reasons |",
               "|---|---|---|---|---|---|"]
@@ -130,6 +176,19 @@ def _markdown(path: Path, cal, val: dict, extra: dict, t_cal: float, t_val: floa
                      f"| {v['right_reason_rate_natural_ok']:.3f} "
                      f"| {', '.join(v['expected'])} "
                      f"| {v['reasons']} |")
+    air = val.get("airborne_real")
+    if air:
+        lines += ["", f"**Real clips that run, jump or dash** (test + val, captions matching "
+                  f"`{AIRBORNE_CAPTIONS.pattern}`, mirrors included): pass rate {air['pass_rate']:.3f} "
+                  f"(n = {air['n']}); reasons {air['reasons']}. Jumps: {air['jump_passed']} of "
+                  f"{air['n_jump']} pass; clips airborne for 0.3 s or more: {air['airborne_0.3s_passed']} "
+                  f"of {air['airborne_0.3s']} pass."]
+        longest = sorted(air["clips"], key=lambda p: -p["longest_flight_s"])[:8]
+        if longest:
+            lines += ["", "| clip | caption | longest airborne (s) | flight (m) | verdict |",
+                      "|---|---|---|---|---|"]
+            lines += [f"| {p['id']} | {p['caption']} | {p['longest_flight_s']:.2f} | {p['flight']:.4f} "
+                      f"| {p['reason']} |" for p in longest]
     lines += ["", "![calibration](calibration.png)", "",
               f"Residual bound: {cal.residual_force_bound} m g per axis, "
               f"{cal.residual_torque_bound} Nm per axis. "

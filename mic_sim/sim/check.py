@@ -15,10 +15,19 @@ Verdict terms (each a statistic divided by its calibrated threshold; pass = ever
   "skating" (lower-quartile speed of the slowest foot in floor contact, on 3-frame smoothed
   positions); "residual-exceeded" also covers the balance term (the reference's zero-moment point
   outside the feet's support area, as the torque m g d it would take);
+- ballistic: "flight" (while no body point is within ``airborne_height`` of the floor or of a scene
+  piece, and the simulated body touches no scene piece, nothing but gravity acts on the body, so the
+  reference's centre of mass must follow a free-fall parabola, vertical acceleration -g, horizontal
+  velocity constant; the statistic is the largest RMS distance, over the airborne intervals, of the
+  centre of mass from the best such parabola; both read from the reference's own joints). A hover, a
+  slow fall or a flight longer than its height allows (an interval of duration tau implies an
+  excursion of about g tau^2 / 8) fails it;
 - discrete: "invalid-input", "diverged", "collision:<geom>", "left-area", "not-delivered".
 The reason is the first failure in this order: invalid, diverged, collision, left-area, then the most
-violated kinematic term (penetration, floating, skating) if its ratio is >= 1 and at least half the
-largest physics ratio, else the most violated term overall, then not-delivered.
+violated kinematic term (penetration, floating, flight, skating) if its ratio is >= 1 and at least half
+the largest physics ratio, else the most violated term overall, then not-delivered. When floating and
+flight both fail, a body airborne in more than half of its frames is "floating", else "flight" (the
+flight statistic grows with the square of the time in the air, so the ratios do not compare).
 ``score`` = the largest ratio (continuous; >= 1 on failure, inf for invalid / diverged).
 """
 
@@ -39,7 +48,7 @@ from scipy.ndimage import uniform_filter1d
 
 from mic_sim.motion import skeleton as sk
 from mic_sim.sim import kernels
-from mic_sim.sim.frames import to_motion
+from mic_sim.sim.frames import to_motion, to_mujoco
 from mic_sim.sim.humanoid import (
     BODY_JOINTS,
     JOINT_SURFACE_DEPTH,
@@ -57,10 +66,11 @@ from mic_sim.sim.retarget import Retargeted, assemble_qpos, retarget_many
 from mic_sim.sim.scenes import Area, CarriedObject, Scene, canonical, pieces_of
 
 CALIBRATION_FILE = "calibration.json"
-CONTINUOUS_TERMS = ("fell", "residual-exceeded", "penetration", "floating", "skating")
+CONTINUOUS_TERMS = ("fell", "residual-exceeded", "penetration", "floating", "flight", "skating")
 VEL_LIMITS = (25.0, 8.0, 15.0)  # joint rad/s, root m/s, root rad/s
-REASON_ORDER = ("penetration", "floating", "skating", "fell", "residual-exceeded")
-GEOMETRIC_TERMS, PHYSICS_TERMS = REASON_ORDER[:3], REASON_ORDER[3:]
+REASON_ORDER = ("penetration", "floating", "flight", "skating", "fell", "residual-exceeded")
+GEOMETRIC_TERMS, PHYSICS_TERMS = REASON_ORDER[:4], REASON_ORDER[4:]
+GRAVITY = 9.81
 # Compiled models by (config, scene pieces): tasks build one SimulationCheck per sample.
 _MODEL_CACHE: dict = {}
 _POOLS: dict = {}
@@ -86,6 +96,11 @@ class Calibration:
     penetration: float = 0.03  # m, mean depth below the floor
     floating: float = 0.048  # m, mean height of the lowest point above the floor
     skating: float = 0.585  # m/s, lower quartile of the slowest low foot's speed
+    flight: float = 0.03  # m, largest RMS distance of an airborne interval's CoM from free fall
+    # m: the body is airborne when its lowest point is this far above the floor (and no part is near
+    # a scene piece). Not calibrated: mocap floors drift, and real walks (przestr) have their lowest
+    # point 4-7.5 cm up for a second; every real clip above 8 cm for 3+ frames jumps or climbs.
+    airborne_height: float = 0.08
     collision_depth: float = 0.002  # m, soft-contact penetration into a scene geom that counts as a collision
     contact_height: float = 0.03  # m, a sole this close to the floor is "in contact" (skating)
     joint_saturation: float = 0.0107  # mean fraction of joint servos at their torque limit
@@ -256,10 +271,75 @@ def first_frame_lowest_point(ret: Retargeted) -> float:
     return float(_feet_and_points(ret.head(1))[1].min())
 
 
-def geometric_terms(ret: Retargeted, cal: Calibration, fps: float = sk.FPS) -> dict:
-    """PhysDiff-style penetration / floating / skating of a retargeted reference (MuJoCo coords).
+def runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """The ``[start, end)`` frame ranges of the True runs of a boolean ``mask (T,)``."""
+    m = np.concatenate([[False], np.asarray(mask, dtype=bool), [False]])
+    edges = np.flatnonzero(m[1:] != m[:-1])
+    return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2])]
 
-    Heights use the box soles of the feet and the other joints less 5 cm (limb radius)."""
+
+def ballistic_fit(com: np.ndarray, fps: float = sk.FPS) -> np.ndarray:
+    """Per-frame distances ``(n,)`` of a centre-of-mass path ``com (n,3)`` (MuJoCo coords, z up) from
+    the free-fall parabola that fits it best (least squares: free start point and velocity, vertical
+    acceleration -g, no horizontal acceleration). Zero for n <= 2 (two points fit any parabola)."""
+    n = len(com)
+    if n <= 2:
+        return np.zeros(n)
+    t = np.arange(n) / fps
+    y = np.array(com, dtype=np.float64)
+    y[:, 2] += 0.5 * GRAVITY * t * t  # free fall adds -g t^2 / 2: what is left must be linear in t
+    tc = t - t.mean()
+    yc = y - y.mean(axis=0)
+    slope = (tc @ yc) / (tc @ tc)
+    return np.linalg.norm(yc - tc[:, None] * slope, axis=-1)
+
+
+def flight_terms(com: np.ndarray, low: np.ndarray, cal: Calibration, fps: float = sk.FPS,
+                 supported: np.ndarray | None = None) -> dict:
+    """The ballistic test of the reference's airborne intervals (MuJoCo coords).
+
+    ``com (T,3)``: the reference's centre of mass; ``low (T,)``: the height of its lowest body point;
+    ``supported (T,)``: frames held by something other than the floor (a scene piece near the
+    reference or touching the simulated body). A frame is airborne when ``low > airborne_height`` and
+    it is not supported; over each run of airborne frames the centre of mass must be in free fall.
+    ``flight`` = the largest RMS distance from free fall over the runs (m)."""
+    air = low > cal.airborne_height
+    if supported is not None:
+        air &= ~np.asarray(supported, dtype=bool)
+    err = np.zeros(len(low))
+    intervals = []
+    for s, e in runs(air):
+        d = ballistic_fit(com[s:e], fps)
+        err[s:e] = d
+        intervals.append((s, e, float(np.sqrt(np.mean(d * d)))))
+    worst = max(intervals, key=lambda iv: iv[2], default=(0, 0, 0.0))
+    return {"flight": worst[2], "intervals": intervals, "airborne": air, "ballistic_error": err,
+            "longest_flight_s": max((e - s for s, e, _ in intervals), default=0) / fps}
+
+
+def centre_and_lowest(P: np.ndarray, sole_depth: np.ndarray, humanoid_low: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Centre of mass ``(T,3)`` of joints ``P (T,22,3)`` (MuJoCo coords) and the height ``(T,)`` of the
+    lowest body point, for the flight test (``humanoid_low``: the retargeted humanoid's, unsmoothed).
+
+    The centre of mass comes from the joints themselves; the lowest point is the lower of two
+    readings: the retargeted humanoid's (box soles, other joints less ``LIMB_DEPTH``) and the joints'
+    own (heels ``sole_depth`` below the ankles, toes at their joints). Neither alone will do: on a
+    jittery motion retargeting's unwrapped, clipped hinge angles can fold the humanoid's legs up while
+    the joints stand on the floor, and in some sources the toe joint stands 2-5 cm above the floor
+    where the humanoid's sole lies on it."""
+    com = np.einsum("j,tjd->td", _COM_W, 0.5 * (P[:, _COM_A] + P[:, _COM_B]))
+    depth = np.full(sk.NUM_JOINTS, LIMB_DEPTH)
+    depth[[10, 11]] = 0.0
+    depth[[7, 8]] = sole_depth
+    return com, np.minimum((P[..., 2] - depth).min(axis=1), humanoid_low)
+
+
+def geometric_terms(ret: Retargeted, cal: Calibration, fps: float = sk.FPS) -> dict:
+    """PhysDiff-style penetration / floating / skating and balance of a retargeted reference (MuJoCo
+    coords).
+
+    Heights use the box soles of the feet and the other joints less ``LIMB_DEPTH``."""
     P = ret.positions
     feet, pts = _feet_and_points(ret)
     sole_z = feet[..., 2].min(axis=2)  # (T, 2)
@@ -310,8 +390,18 @@ def geometric_terms(ret: Retargeted, cal: Calibration, fps: float = sk.FPS) -> d
     return {
         "penetration": float(depth.mean()), "floating": float(height.mean()), "skating": skate,
         "balance_torque": bal,
-        "per_frame": {"lowest_point": low, "foot_speed": speed, "foot_contact": contact},
+        "per_frame": {"lowest_point": low, "lowest_point_raw": pts.min(axis=1), "foot_speed": speed,
+                      "foot_contact": contact},
     }
+
+
+def _near_scene(pieces, joints: np.ndarray, height: float) -> np.ndarray | None:
+    """Frames ``(T,)`` in which a joint of ``joints (T,22,3)`` (motion coords) is within ``height`` of
+    a scene piece's surface (pieces with ``surface_distance``), or None without such pieces."""
+    fns = [p.surface_distance for p in pieces if hasattr(p, "surface_distance")]
+    if not fns:
+        return None
+    return np.any([fn(joints).min(axis=1) - LIMB_DEPTH < height for fn in fns], axis=0)
 
 
 class SimulationCheck:
@@ -367,20 +457,22 @@ class SimulationCheck:
         try:
             arr = np.asarray(joints, dtype=np.float64)
         except (TypeError, ValueError) as err:
-            return [_invalid(f"not numeric: {err}")]
+            return [_invalid(f"joints are not numbers ({err}); expected an array (N,T,22,3) or (T,22,3)")]
         if arr.ndim == 3:
             arr = arr[None]
         if arr.ndim != 4:
-            return [_invalid(f"expected (N,T,22,3) or (T,22,3), got shape {arr.shape}")]
+            return [_invalid(f"joints of shape {arr.shape}; expected (N,T,22,3) or (T,22,3)")]
         N, T = arr.shape[:2]
         if arr.shape[2:] != (sk.NUM_JOINTS, 3):
-            return [_invalid(f"expected 22 joints x 3, got shape {arr.shape}") for _ in range(N)]
+            return [_invalid(f"joints of shape {arr.shape}; expected 22 joints x 3 coordinates per frame")
+                    for _ in range(N)]
         if lengths is None:
             lens = np.full(N, T, dtype=np.int64)
         else:
             lens = np.asarray(lengths).astype(np.int64).reshape(-1)
             if lens.shape != (N,):
-                return [_invalid(f"lengths shape {lens.shape} != ({N},)") for _ in range(N)]
+                return [_invalid(f"{lens.size} lengths for {N} motions; expected one length per motion")
+                        for _ in range(N)]
         scenes = self.scene if isinstance(self.scene, list) else [self.scene] * N
         if len(scenes) != N:
             raise ValueError(f"{len(scenes)} scenes for {N} motions")
@@ -390,14 +482,17 @@ class SimulationCheck:
         for i in range(N):
             L = int(lens[i])
             if L < 2 or L > T:
-                results[i] = _invalid(f"length {L} not in [2, {T}]")
+                results[i] = _invalid(f"needs at least 2 frames, got {L}" if L < 2 else
+                                      f"length {L} is more than the {T} frames given")
                 continue
             x = arr[i, :L]
             if not np.all(np.isfinite(x)):
-                results[i] = _invalid("NaN or Inf in joints")
+                f = int(np.argwhere(~np.isfinite(x))[0, 0])
+                results[i] = _invalid(f"NaN or Inf in the joints (first at frame {f}); every coordinate "
+                                      "must be a finite number")
                 continue
             if np.abs(x).max() > 1e3:
-                results[i] = _invalid("joint coordinates beyond 1 km")
+                results[i] = _invalid(f"joint coordinates up to {np.abs(x).max():.3g}; expected metres")
                 continue
             scene = scenes[i]
             if scene is not None:
@@ -450,7 +545,8 @@ class SimulationCheck:
 
         area_pieces = [p for p in pieces if isinstance(p, Area)]
         for b, ((i, x, _), r) in enumerate(zip(members, rets)):
-            res = self._evaluate(hm, r, len(x), sd[b], tm[b], jsat[b], b in failed, area_pieces, obj)
+            res = self._evaluate(hm, r, x, sd[b], tm[b], jsat[b], b in failed, area_pieces, obj,
+                                 members[b][2])
             t0 = self._clock("evaluate", t0)
             yield i, res
 
@@ -624,8 +720,11 @@ class SimulationCheck:
             out[b, L:] = 0.0
         return out
 
-    def _evaluate(self, hm, r, L, sd, tm, jsat, failed, areas, obj) -> SimResult:
+    def _evaluate(self, hm, r, x, sd, tm, jsat, failed, areas, obj, pieces=()) -> SimResult:
+        """The verdict on one motion: ``r`` its retargeted reference, ``x (L,22,3)`` its joints (motion
+        coords), ``sd`` / ``tm`` its recorded sensors / times, ``pieces`` its own (placed) scene."""
         cal, k, dt = self.calibration, self.substeps, self.config.timestep
+        L = len(x)
         ns = (L - 1) * k
         idx = np.arange(1, L) * k - 1  # the record after the step that ends at frame f
         sdv = sd[:ns]
@@ -647,7 +746,22 @@ class SimulationCheck:
         saturated = (np.abs(res) >= 0.98 * bounds).any(axis=-1)
         floor = sdv[:, hm.sensor_floor]
         contacts = np.concatenate([[0.0], floor[idx, 0]])
+        # Support other than the floor, for the flight test: the simulated body touching a scene piece,
+        # or the reference near one.
+        supported = np.zeros(L, dtype=bool)
+        for sl in hm.scene_sensors.values():
+            supported[1:] |= sdv[idx, sl.start] > 0
+        near = _near_scene(pieces, x, cal.airborne_height)
+        if near is not None:
+            supported |= near
         geo = geometric_terms(r, cal, self.fps)
+        com, low = centre_and_lowest(to_mujoco(x), r.sole_depth, geo["per_frame"]["lowest_point_raw"])
+        fl = flight_terms(com, low, cal, self.fps,
+                          supported if supported.any() else None)
+        air = fl["airborne"]
+        long_air = np.zeros(L, dtype=bool)
+        for s, e, _ in fl["intervals"]:
+            long_air[s:e] = e - s >= 3
         stats = {
             "max_body_error": float(err.max()),
             "mean_body_error": float(err.mean()),
@@ -658,6 +772,10 @@ class SimulationCheck:
             "penetration": geo["penetration"],
             "floating": geo["floating"],
             "skating": geo["skating"],
+            "flight": fl["flight"],
+            "longest_flight_s": fl["longest_flight_s"],
+            # a diagnostic: no external force may act on a body in the air
+            "airborne_residual_force": float(f_frame[long_air].mean()) if long_air.any() else 0.0,
             "balance_torque": geo["balance_torque"],
             "max_range_violation": float(r.range_violation.max()),
         }
@@ -671,13 +789,22 @@ class SimulationCheck:
             "penetration": stats["penetration"] / cal.penetration,
             "floating": stats["floating"] / cal.floating,
             "skating": stats["skating"] / cal.skating,
+            "flight": stats["flight"] / cal.flight,
         }
+        bad_flight = [(s, e) for s, e, rms in fl["intervals"] if rms >= cal.flight]
         diag.update({
             "tracking_error": err.astype(np.float32),
             "residual_force": f_frame.astype(np.float32),
             "residual_torque": t_frame.astype(np.float32),
             "contacts": contacts.astype(np.float32),
             "lowest_point": geo["per_frame"]["lowest_point"].astype(np.float32),
+            "airborne": air.astype(np.float32),
+            "ballistic_error": fl["ballistic_error"].astype(np.float32),
+            # [start, end, RMS distance from free fall (m)] of every airborne interval
+            "flight_intervals": [[s, e, rms] for s, e, rms in fl["intervals"]],
+            # the frames of the intervals that fail the flight test
+            "flight_frames": np.concatenate([np.arange(s, e) for s, e in bad_flight]).astype(np.int32)
+            if bad_flight else np.zeros(0, dtype=np.int32),
             "stats": stats,
             "ratios": ratios,
         })
@@ -704,10 +831,15 @@ class SimulationCheck:
             # A failing kinematic term names the failure unless a physics term is far more violated
             # (it says what is wrong; physics says that something is): e.g. a dragged body both skates
             # and needs residual force, a jittery one needs saturated servos and dips into the floor.
-            geo = max(GEOMETRIC_TERMS, key=lambda t: ratios[t])
+            # Both floating and flight failing: a body in the air for most of its frames is floating,
+            # one in the air for a part of the motion is in flight.
+            named = list(REASON_ORDER)
+            if ratios["floating"] >= 1.0 and ratios["flight"] >= 1.0:
+                named.remove("flight" if air.mean() > 0.5 else "floating")
+            geo = max((t for t in GEOMETRIC_TERMS if t in named), key=lambda t: ratios[t])
             phys = max(PHYSICS_TERMS, key=lambda t: ratios[t])
             reason = geo if ratios[geo] >= 1.0 and ratios[geo] >= 0.5 * ratios[phys] else \
-                max(REASON_ORDER, key=lambda t: ratios[t])
+                max(named, key=lambda t: ratios[t])
         if obj is not None and hm.object_sensor is not None:
             opos = to_motion(sd[idx, hm.object_sensor])
             diag["object_pos"] = np.concatenate([[np.asarray(obj.p0)], opos]).astype(np.float32)

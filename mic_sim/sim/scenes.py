@@ -63,6 +63,14 @@ class Barrier:
         mujoco.mju_quatZ2Vec(quat, b - a)
         return {f"{self.name}_body": ((a + b) / 2, quat)}
 
+    def surface_distance(self, points: np.ndarray) -> np.ndarray:
+        """Distances ``(...)`` of points ``(..., 3)`` (motion coords) from the bar's surface."""
+        c = np.array([self.x, self.height, self.z])
+        u = np.array([np.cos(self.yaw), 0.0, np.sin(self.yaw)])
+        d = np.asarray(points, dtype=np.float64) - c
+        along = np.clip(d @ u, -self.length / 2, self.length / 2)
+        return np.linalg.norm(d - along[..., None] * u, axis=-1) - self.radius
+
     def canonical(self) -> Barrier:
         """The same bar at the origin: what the compiled model depends on (its pose is per world)."""
         return replace(self, x=0.0, z=0.0, yaw=0.0)
@@ -147,6 +155,15 @@ class Wall:
         quat = np.zeros(4)
         mujoco.mju_quatZ2Vec(quat, to_mujoco(side * n / norm))
         return {f"{self.name}_body": (to_mujoco(point), quat)}
+
+    def surface_distance(self, points: np.ndarray) -> np.ndarray:
+        """Distances ``(...)`` of points ``(..., 3)`` (motion coords) from the wall's solid surface
+        (negative behind it)."""
+        A, B, C, D = (float(v) for v in self.plane)
+        n = np.array([A, B, C])
+        norm = np.linalg.norm(n)
+        side = 1 if self.side is None else int(np.sign(self.side) or 1)
+        return side * (np.asarray(points, dtype=np.float64) @ n + D) / norm + self.offset
 
     def canonical(self) -> Wall:
         """A wall of the same name and size; its plane is set per world."""
