@@ -35,6 +35,7 @@ FAST = {  # small budgets so that every row runs in seconds
     "progmogen": {"iters": 3, "steps": 5},
     "ik": {"iters": 10}, "ik_reg": {"iters": 10},
     "mdm_edit": {"target_iters": 10}, "priormdm": {"target_iters": 10},
+    "warm_start": {"iters": 4, "warmup": 1},
 }
 
 
@@ -240,3 +241,81 @@ def test_mic_warm_start_warmup_reaches_the_optimiser(gauss, monkeypatch):
         get_method("mic", warm_start_iters=4, config={"steps": 5}, **over).generate(
             gauss, PROMPTS, LENGTHS, [head], SEEDS)
     assert seen == [2, 1]
+
+
+def test_warm_start_only_samples_its_optimised_noise_with_no_control(gauss):
+    head = head_objective()
+    out = get_method("warm_start", iters=6, warmup=1, steps=STEPS).generate(gauss, PROMPTS, LENGTHS, [head],
+                                                                            SEEDS)
+    first, last = np.array(out.info["loss_first"]), np.array(out.info["loss_last"])
+    assert last.mean() < first.mean()
+    z = torch.from_numpy(out.info["noise"])
+    again = gauss.sample(PROMPTS, LENGTHS, SEEDS, steps=STEPS, eta=0.0, init_noise=z)
+    np.testing.assert_allclose(out.features_norm, again.numpy(), atol=1e-5)
+
+
+def test_mic_from_the_shared_warm_start_is_mic_with_its_own_warm_start(gauss):
+    """MIC given the warm start's x_T equals MIC optimising the same x_T itself (same budget, chain and
+    prompt): sharing the warm start changes the cost, not the result."""
+    head, area = head_objective(), area_criterion()
+    cfg = {"steps": STEPS, "eta": 0.0}
+    ws = get_method("warm_start", iters=4, warmup=1, steps=STEPS).generate(gauss, PROMPTS, LENGTHS,
+                                                                           [head, area], SEEDS)
+    given = get_method("mic", warm_start="given", config=cfg).generate(
+        gauss, PROMPTS, LENGTHS, [head, area], SEEDS, init_noise=ws.info["noise"])
+    own = get_method("mic", warm_start_iters=4, warm_start_warmup=1, config=cfg).generate(
+        gauss, PROMPTS, LENGTHS, [head, area], SEEDS)
+    np.testing.assert_allclose(given.features_norm, own.features_norm, atol=1e-5)
+    assert given.info["warm_start"] == "given"
+    assert any("given warm-start x_T" in d for d in get_method("mic", warm_start="given").deviations)
+    from mic_sim.baselines import MethodError
+
+    with pytest.raises(MethodError, match="init_noise"):
+        get_method("mic", warm_start="given").generate(gauss, PROMPTS, LENGTHS, [head], SEEDS)
+    with pytest.raises(MethodError, match="given"):
+        get_method("mic").generate(gauss, PROMPTS, LENGTHS, [head], SEEDS, init_noise=ws.info["noise"])
+    with pytest.raises(MethodError, match="cannot start"):
+        get_method("dno", iters=1).generate(gauss, PROMPTS, LENGTHS, [head], SEEDS,
+                                            init_noise=ws.info["noise"])
+
+
+def test_mic_no_warm_start_is_mic_from_the_seeds_noise(gauss):
+    area = area_criterion()
+    cfg = {"steps": STEPS}
+    a = get_method("mic_no_warm_start", config=cfg).generate(gauss, PROMPTS, LENGTHS, [area], SEEDS)
+    b = get_method("mic", warm_start_iters=0, config=cfg).generate(gauss, PROMPTS, LENGTHS, [area], SEEDS)
+    np.testing.assert_array_equal(a.features_norm, b.features_norm)
+    assert get_method("mic_no_warm_start").label == "MIC, no warm start"
+
+
+@pytest.mark.parametrize("name", ["baseline_a", "baseline_d"])
+def test_table3_baselines_start_from_a_given_warm_start(gauss, name):
+    from mic_sim.baselines import MethodError
+
+    crit = area_criterion()
+    z = torch.randn(N, max(LENGTHS), 263, generator=torch.Generator().manual_seed(5)).numpy()
+    plain = get_method(name, steps=STEPS).generate(gauss, PROMPTS, LENGTHS, [crit], SEEDS)
+    warm = get_method(name, steps=STEPS, warm_start="given").generate(gauss, PROMPTS, LENGTHS, [crit], SEEDS,
+                                                                      init_noise=z)
+    assert not np.allclose(plain.features_norm, warm.features_norm, atol=1e-3)
+    assert warm.info["warm_start"] == "given"
+    with pytest.raises(MethodError):
+        get_method(name, steps=STEPS, warm_start="given").generate(gauss, PROMPTS, LENGTHS, [crit], SEEDS)
+    with pytest.raises(MethodError):
+        get_method(name, steps=STEPS).generate(gauss, PROMPTS, LENGTHS, [crit], SEEDS, init_noise=z)
+
+
+def test_zeroth_order_baselines_query_the_simulation_on_micss_schedule(gauss):
+    """A criterion tagged uses_simulation is evaluated only on the scheduled steps (as MIC queries it)."""
+    crit = NoGradientArea()
+    crit.uses_simulation = True
+    out = get_method("baseline_b", steps=STEPS, simulation_window=(0.0, 0.6), simulation_stride=3).generate(
+        gauss, PROMPTS, LENGTHS, [crit], SEEDS)
+    from mic_sim.prior.sampler import DDIMScheduler
+
+    ts = DDIMScheduler(gauss.diffusion, STEPS, 1.0).timesteps
+    scheduled = sum(1 for i in range(STEPS - 1) if int(ts[i]) / 999 <= 0.6 and i % 3 == 0)
+    assert 0 < scheduled < STEPS - 1
+    assert out.info["simulation_evaluations_per_motion"] == 16 * scheduled
+    every = get_method("baseline_b", steps=STEPS).generate(gauss, PROMPTS, LENGTHS, [crit], SEEDS)
+    assert every.info["simulation_evaluations_per_motion"] == 16 * (STEPS - 1)

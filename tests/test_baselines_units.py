@@ -101,7 +101,7 @@ def test_edit_mask_is_per_motion_for_stacked_per_sample_constraints():
 def test_registry_lists_every_row_and_rejects_unknown_parameters():
     rows = {"mdm", "mdm_edit", "priormdm", "ik", "ik_reg", "dno", "progmogen", "realign", "baseline_a",
             "baseline_b", "baseline_c", "baseline_d", "mic", "mic_separate", "mic_no_regulation",
-            "mic_no_allocation", "mic_no_coordination"}
+            "mic_no_allocation", "mic_no_coordination", "warm_start", "mic_no_warm_start"}
     assert set(METHODS) == rows
     for name in rows:
         meta = get_method(name).metadata()

@@ -314,6 +314,9 @@ class Method(ABC):
     label: ClassVar[str] = "Method"
     Params: ClassVar[type] = None  # a dataclass type
     base_deviations: ClassVar[tuple[str, ...]] = ()
+    # rows that can start from a given x_T (``generate(..., init_noise=)``; e.g. the benchmark's shared
+    # warm start) implement ``_generate(..., timer, init_noise=None)``
+    accepts_init_noise: ClassVar[bool] = False
 
     def __init__(self, **overrides):
         known = {f.name for f in fields(self.Params)}
@@ -340,14 +343,28 @@ class Method(ABC):
             "params": asdict(self.params),
         }
 
-    def generate(self, prior, prompts, lengths, constraints: Sequence, seeds) -> MethodOutput:
-        """Run the method on one batch; timings['total'] covers everything."""
+    def generate(self, prior, prompts, lengths, constraints: Sequence, seeds,
+                 init_noise=None) -> MethodOutput:
+        """Run the method on one batch; timings['total'] covers everything.
+
+        ``init_noise`` (N, F, 263), F = max(lengths), numpy or torch: the x_T to start from instead of
+        the seeds' (only rows with ``accepts_init_noise``; the benchmark passes its shared warm start).
+        """
         prompts, lengths, seeds = normalize_batch(prompts, lengths, seeds)
+        extra = {}
+        if init_noise is not None:
+            if not self.accepts_init_noise:
+                raise MethodError(f"{self.name} cannot start from a given x_T (init_noise)")
+            x_t = torch.as_tensor(np.asarray(init_noise, dtype=np.float32), device=prior.device)
+            want = (len(prompts), max(lengths), prior.config.nfeats)
+            if tuple(x_t.shape) != want:
+                raise MethodError(f"{self.name}: init_noise has shape {tuple(x_t.shape)}, expected {want}")
+            extra["init_noise"] = x_t
         timer = Timer()
         timed = [TimedConstraint(_unwrap(c), timer) for c in constraints]
         t0 = time.perf_counter()
         with denormals_flushed():  # see mic_sim.prior.numerics: a 20x slower backward otherwise
-            feats, info = self._generate(prior, prompts, lengths, timed, seeds, timer)
+            feats, info = self._generate(prior, prompts, lengths, timed, seeds, timer, **extra)
         joints = to_numpy_joints(prior, feats, timer)
         total = time.perf_counter() - t0
         timings = {"total": total}

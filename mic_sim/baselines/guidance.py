@@ -39,7 +39,15 @@ from ..control.allocator import allocate
 from ..control.controller import control_sigma
 from ..control.gradient import objective_controls
 from ..prior.sampler import Control, StepState
-from .base import Chain, Method, candidate_violations, differentiable_terms, split_constraints, total_loss
+from .base import (
+    Chain,
+    Method,
+    MethodError,
+    candidate_violations,
+    differentiable_terms,
+    split_constraints,
+    total_loss,
+)
 
 ESTIMATORS = ("surrogate", "spsa", "reinforce", "es")
 
@@ -160,6 +168,8 @@ class CriterionAblationController:
         lam: float = 1.0,
         weight: float = 1.0,
         grad_wrt: str = "xt",
+        simulation_window: Sequence[float] = (0.0, 1.0),
+        simulation_stride: int = 1,
     ):
         if estimator not in ESTIMATORS:
             raise ValueError(f"estimator must be one of {ESTIMATORS}, got {estimator!r}")
@@ -183,6 +193,13 @@ class CriterionAblationController:
             else [None] * len(self.crits)
         )
         self.evaluations = 0
+        self.simulation_evaluations = 0
+        # criteria tagged ``uses_simulation`` are queried on the steps MIC queries them (MICConfig's
+        # simulation_window / simulation_stride), so the two spend the same number of simulations
+        self.sim_window = (float(simulation_window[0]), float(simulation_window[1]))
+        self.sim_stride = int(simulation_stride)
+        if not 0.0 <= self.sim_window[0] <= self.sim_window[1] <= 1.0 or self.sim_stride < 1:
+            raise ValueError(f"bad simulation schedule {self.sim_window}, stride {self.sim_stride}")
         self._batch = None
 
     def _reset(self, state: StepState) -> None:
@@ -253,7 +270,14 @@ class CriterionAblationController:
                     joints = self.to_joints(state.tweedie_next(cand)).cpu().numpy()
                 self.evaluations += m
                 nact = self.active.sum().clamp_min(1).to(eps.dtype)
+                tn = state.t / 999.0  # normalised timestep, as MICController._simulation_step
+                simulate = (self.sim_window[0] <= tn <= self.sim_window[1]
+                            and state.i % self.sim_stride == 0)
                 for j, c in enumerate(self.crits):
+                    if getattr(c, "uses_simulation", False):
+                        if not simulate:
+                            continue  # not queried on this step: no control from it (as MIC)
+                        self.simulation_evaluations += m
                     costs = torch.as_tensor(
                         candidate_violations(c, joints, lengths, m), dtype=eps.dtype, device=eps.device
                     )
@@ -279,11 +303,18 @@ class AblationParams:
     eta_objective_only: float = 0.0
     steps: int | str = 50
     guidance: float = 2.5
+    # the simulation criterion's query schedule (B-D; A uses the surrogate): = MICConfig's fields
+    simulation_window: tuple = (0.0, 1.0)
+    simulation_stride: int = 1
+    # "none": the seed's x_T; "given": the x_T passed to generate(..., init_noise=), in the benchmark
+    # the shared warm start MIC starts from
+    warm_start: str = "none"
 
 
 class _Ablation(Method):
     estimator = "surrogate"
     Params = AblationParams
+    accepts_init_noise = True
 
     def extra_deviations(self) -> list[str]:
         p = self.params
@@ -299,10 +330,25 @@ class _Ablation(Method):
             out[0] = (
                 "Gradient guidance: one denoiser forward + backward per step per surrogate (no candidates)."
             )
+        elif tuple(p.simulation_window) != (0.0, 1.0) or p.simulation_stride != 1:
+            lo, hi = p.simulation_window
+            every = "every step" if p.simulation_stride == 1 else f"one step in {p.simulation_stride}"
+            out.append(f"The simulation criterion is queried on {every} with normalised t in "
+                       f"[{lo:g}, {hi:g}], as MIC's rows.")
+        if p.warm_start == "given":
+            out.append("Starts from a given warm-start x_T (in the benchmark: the shared warm start MIC "
+                       "starts from).")
+        if str(p.steps) not in ("100", "ddim100"):
+            out.append(f"DDIM {p.steps} steps, eta = {p.eta:g} with criteria (reference protocol: ddim100).")
         return out
 
-    def _generate(self, prior, prompts, lengths, constraints, seeds, timer):
+    def _generate(self, prior, prompts, lengths, constraints, seeds, timer, init_noise=None):
         p = self.params
+        if p.warm_start not in ("none", "given"):
+            raise MethodError(f"{self.name}: warm_start must be 'none' or 'given', got {p.warm_start!r}")
+        if (p.warm_start == "given") != (init_noise is not None):
+            raise MethodError(f"{self.name}: warm_start={p.warm_start!r} "
+                              f"{'needs' if init_noise is None else 'ignores'} a given x_T (init_noise)")
         _, crits = split_constraints(constraints)
         eta = p.eta if crits else p.eta_objective_only
         chain = Chain(prior, prompts, lengths, seeds, p.steps, eta, p.guidance, timer)
@@ -316,8 +362,10 @@ class _Ablation(Method):
             p.objective_scale,
             p.lam,
             p.weight,
+            simulation_window=p.simulation_window,
+            simulation_stride=p.simulation_stride,
         )
-        out = chain.run(controller=ctrl)
+        out = chain.run(controller=ctrl, init_noise=init_noise)
         ignored = (
             [c.name for c, s in zip(ctrl.crits, ctrl.surrogates) if s is None]
             if self.estimator == "surrogate"
@@ -327,6 +375,8 @@ class _Ablation(Method):
             "estimator": self.estimator,
             "eta": eta,
             "criterion_evaluations_per_motion": ctrl.evaluations,
+            "simulation_evaluations_per_motion": ctrl.simulation_evaluations,
+            "warm_start": p.warm_start,
             "ignored": ignored,
         }
 

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..control import MICConfig, mic_sample
-from .base import Method, differentiable_terms
+from .base import Method, MethodError, differentiable_terms
 from .noise_opt import make_init_noise_fn, terms_loss_fn
 
 
@@ -36,6 +36,9 @@ class MICParams:
     # optimised x_T is optimal for the chain it then drives (with eta = 0 exactly that chain)
     warm_start_text: bool = True
     warm_start_warmup: int | None = None  # lr warm-up iterations; None: DNO's min(50, iters // 2)
+    # "own": optimise x_T here (warm_start_iters; 0 = none); "given": start from the x_T passed to
+    # generate(..., init_noise=) (the benchmark's shared warm start, computed once per task sample)
+    warm_start: str = "own"
 
 
 class MIC(Method):
@@ -45,6 +48,13 @@ class MIC(Method):
     label = "MIC"
     variant = "mic"
     Params = MICParams
+    accepts_init_noise = True
+
+    def __init__(self, **overrides):
+        super().__init__(**overrides)
+        if self.params.warm_start not in ("own", "given"):
+            raise ValueError(f"{self.name}: warm_start must be 'own' or 'given', "
+                             f"got {self.params.warm_start!r}")
 
     def mic_config(self) -> MICConfig:
         cfg = dict(self.params.config)
@@ -56,20 +66,32 @@ class MIC(Method):
         out = []
         if str(cfg.steps) not in ("100", "ddim100"):
             out.append(f"DDIM {cfg.steps} steps (paper: the benchmark's ddim100).")
-        if p.warm_start_iters:
+        if p.warm_start == "given":
+            out.append("Starts from a given warm-start x_T (in the benchmark: the shared warm start of "
+                       "the 'Warm start only' row, computed once per task sample).")
+        elif p.warm_start_iters:
             out.append(
                 f"Warm start: {p.warm_start_iters} DNO-style noise-optimisation iterations through a "
                 f"{p.warm_start_ode_steps or cfg.steps}-step chain (text kept); the paper does not give its "
                 f"warm-start budget."
             )
         else:
-            out.append("No warm start.")
+            out.append("No warm start: the step-wise control (Eqs. 9-13) from the seed's x_T.")
         return out
 
-    def _generate(self, prior, prompts, lengths, constraints, seeds, timer):
+    def _generate(self, prior, prompts, lengths, constraints, seeds, timer, init_noise=None):
         p, cfg = self.params, self.mic_config()
         info, record, init_fn = {}, {}, None
-        if p.warm_start_iters:
+        if p.warm_start == "given":
+            if init_noise is None:
+                raise MethodError(f"{self.name}: warm_start='given' needs generate(..., init_noise=x_T)")
+            info["warm_start"] = "given"
+
+            def init_fn(prompts, lengths, seeds):
+                return init_noise
+        elif init_noise is not None:
+            raise MethodError(f"{self.name}: a given x_T needs warm_start='given' (it would be ignored)")
+        elif p.warm_start_iters:
             terms, ignored = differentiable_terms(constraints)
             info["warm_start_ignored"] = ignored
             if terms:
@@ -125,3 +147,16 @@ class MICNoAllocation(MIC):
 
 class MICNoCoordination(MIC):
     name, label, variant = "mic_no_coordination", "w/o coordination", "no_coordination"
+
+
+@dataclass
+class MICNoWarmStartParams(MICParams):
+    warm_start_iters: int = 0
+
+
+class MICNoWarmStart(MIC):
+    """MIC's step-wise control (Eqs. 9-13) alone, from the seed's x_T: what the warm start adds is the
+    difference to the MIC row (issue #18)."""
+
+    name, label, variant = "mic_no_warm_start", "MIC, no warm start", "mic"
+    Params = MICNoWarmStartParams

@@ -6,9 +6,10 @@ from .base import Method
 from .editing import MDMEdit, PriorMDM
 from .guidance import BaselineA, BaselineB, BaselineC, BaselineD, ReAlign
 from .ik import IK, IKReg
-from .mic import MIC, MICNoAllocation, MICNoCoordination, MICNoRegulation, MICSeparate
+from .mic import MIC, MICNoAllocation, MICNoCoordination, MICNoRegulation, MICNoWarmStart, MICSeparate
 from .noise_opt import DNO, ProgMoGen
 from .unconstrained import UnconstrainedMDM
+from .warm_start import WarmStartOnly
 
 _ROWS: tuple[type[Method], ...] = (
     UnconstrainedMDM,
@@ -23,6 +24,8 @@ _ROWS: tuple[type[Method], ...] = (
     BaselineB,
     BaselineC,
     BaselineD,
+    WarmStartOnly,
+    MICNoWarmStart,
     MIC,
     MICSeparate,
     MICNoRegulation,
