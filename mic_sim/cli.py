@@ -10,6 +10,8 @@ import argparse
 import importlib
 import sys
 
+from .errors import USAGE_STATUS, UserError
+
 # (module, help) in the order they appear in `mic-sim --help`.
 COMMAND_MODULES = (
     "mic_sim.data.commands",
@@ -21,8 +23,16 @@ COMMAND_MODULES = (
 )
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line error (sub-command parsers inherit the class): what is wrong and
+    where the usage is, instead of the usage block."""
+
+    def error(self, message: str):
+        self.exit(USAGE_STATUS, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="mic-sim", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="mic-sim", description=__doc__.splitlines()[0])
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMAND_MODULES:
         try:
@@ -33,7 +43,22 @@ def build_parser() -> argparse.ArgumentParser:
             raise
         module.register(subparsers)
     _add_task_generation(subparsers)
+    _task_name_choices(subparsers)
     return parser
+
+
+def _task_name_choices(subparsers) -> None:
+    """``mic-sim tasks show NAME``: NAME must be a task (argparse then names the choices)."""
+    tasks = subparsers.choices.get("tasks")
+    show = tasks and next((a for a in tasks._actions if isinstance(a, argparse._SubParsersAction)), None)
+    show = show and show.choices.get("show")
+    if show is None:
+        return
+    from .bench.tasks import TASKS
+
+    for action in show._actions:
+        if action.dest == "name":
+            action.choices = list(TASKS)
 
 
 def _add_task_generation(subparsers) -> None:
@@ -66,13 +91,36 @@ def _add_task_generation(subparsers) -> None:
     gen.set_defaults(func=dispatch)
 
 
+def _command_name(args: argparse.Namespace) -> str:
+    """"mic-sim sim calibrate" for the sub-command that ``args`` was parsed for."""
+    words = [getattr(args, "command", None)]
+    words += [v for k, v in vars(args).items() if k.endswith("_command") and isinstance(v, str)]
+    return " ".join(["mic-sim"] + [w for w in words if w])
+
+
+def _one_line(err: BaseException) -> str:
+    """An exception's message on one line (an OSError without its "[Errno N]" prefix)."""
+    if isinstance(err, OSError) and err.strerror and err.filename is not None:
+        text = f"{err.filename}: {err.strerror}"
+    else:
+        text = str(err) or type(err).__name__
+    return " ".join(text.split())
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run one ``mic-sim`` command. A :class:`mic_sim.errors.UserError` raised by a command, or a
+    missing / unreadable file or folder (an OSError naming it), is printed as one line on stderr and
+    exits with status 2; any other exception is a bug and keeps its traceback."""
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
-        return 2
-    return int(args.func(args) or 0)
+        return USAGE_STATUS
+    try:
+        return int(args.func(args) or 0)
+    except (UserError, FileNotFoundError, IsADirectoryError, NotADirectoryError, PermissionError) as err:
+        print(f"{_command_name(args)}: error: {_one_line(err)}", file=sys.stderr)
+        return USAGE_STATUS
 
 
 if __name__ == "__main__":

@@ -31,6 +31,11 @@ def test_tasks_list(capsys):
     assert all(n in out for n in ("hsi1", "hsi2", "hsi3", "geo1", "hoi1"))
 
 
-def test_tasks_show_unknown_task():
-    with pytest.raises(ValueError, match="unknown task"):
+def test_tasks_show_unknown_task(capsys):
+    # a user error: one line naming the tasks, exit status 2, no traceback
+    with pytest.raises(SystemExit) as stop:
         main(["tasks", "show", "nope", "--plot", "none"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert stop.value.code == 2 and len(err) == 1 and "invalid choice: 'nope'" in err[0] and "hsi3" in err[0]
+    with pytest.raises(ValueError, match="unknown task"):  # the library call still raises
+        get_task("nope")

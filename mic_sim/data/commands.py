@@ -3,10 +3,18 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 
 def _prepare(args: argparse.Namespace) -> int:
+    from ..errors import UserError, existing_dir
     from .build import build_dataset, format_summary
+
+    existing_dir(args.mocap, "mocap folder")
+    if Path(args.out).is_file():
+        raise UserError(f"--out {args.out}: is a file, expected a folder for the dataset")
+    if args.limit is not None and args.limit < 1:
+        raise UserError(f"--limit {args.limit}: needs at least 1 file per source")
 
     manifest = build_dataset(args.mocap, args.out, workers=args.workers, limit=args.limit, seed=args.seed,
                              mirror=not args.no_mirror, progress=not args.quiet,
