@@ -409,12 +409,15 @@ class SimulationCheck:
 
     ``scene``: None (floor), a piece / :class:`Scene` for every motion, or a list with one entry per
     motion. ``calibration``: a :class:`Calibration`, a path, or None for the shipped one.
+    ``record_qpos``: also keep the simulated body's per-frame qpos in ``diagnostics["qpos"]`` ``(T, nq)``
+    (what :mod:`mic_sim.sim.render` draws; off by default, it costs memory).
     After a call, ``timing`` holds its wall seconds per part (retarget, prepare, rollout, evaluate).
     """
 
     def __init__(self, scene=None, calibration=None, config: HumanoidConfig | None = None,
-                 nthread: int = 2, fps: float = sk.FPS, feedforward: bool = False):
+                 nthread: int = 2, fps: float = sk.FPS, feedforward: bool = False, record_qpos: bool = False):
         self.scene = scene
+        self.record_qpos = record_qpos
         self.feedforward = feedforward
         if isinstance(calibration, Calibration):
             self.calibration = calibration
@@ -531,10 +534,15 @@ class SimulationCheck:
             mujoco.mjtState.mjSTATE_TIME: np.full((len(rets), nstep, 1), np.nan),
             "actuator_force": np.full((len(rets), nstep, m.nactuator), np.nan),
         }
+        record = ("sensordata", mujoco.mjtState.mjSTATE_TIME, "actuator_force")
+        q0 = None
+        if self.record_qpos:
+            q0 = np.array(batch.bind("qpos"))
+            out["qpos"] = np.full((len(rets), nstep, m.nq), np.nan)
+            record += ("qpos",)
         failed = set()
         try:
-            batch.rollout(nstep, control, control_spec=control_spec,
-                          record=("sensordata", mujoco.mjtState.mjSTATE_TIME, "actuator_force"), out=out)
+            batch.rollout(nstep, control, control_spec=control_spec, record=record, out=out)
         except mujoco.batch.SimulationError as err:
             failed = {int(i) for i in err.ids}
         t0 = self._clock("rollout", t0)
@@ -547,6 +555,9 @@ class SimulationCheck:
         for b, ((i, x, _), r) in enumerate(zip(members, rets)):
             res = self._evaluate(hm, r, x, sd[b], tm[b], jsat[b], b in failed, area_pieces, obj,
                                  members[b][2])
+            if q0 is not None:
+                idx = np.arange(1, len(x)) * self.substeps - 1
+                res.diagnostics["qpos"] = np.concatenate([q0[b][None], out["qpos"][b][idx]])
             t0 = self._clock("evaluate", t0)
             yield i, res
 
