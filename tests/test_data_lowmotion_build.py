@@ -128,6 +128,11 @@ def test_deepmimic_motion_without_character_is_skipped(tmp_path):
     m = build_dataset(mocap, tmp_path / "out", workers=1, progress=False)
     assert [s["reason"] for s in m["skipped"]] == [
         "no DeepMimic character file (humanoid3d_character.txt) in its folder"]
+    # a corrupt character file: each of its motions is skipped with the reason, the build goes on
+    (mocap / "lowmotion/deepmimic/humanoid3d_character.txt").write_text('{"Skeleton": {"Joints": [')
+    m = build_dataset(mocap, tmp_path / "out2", workers=1, progress=False)
+    assert [s["reason"].split(":")[0] for s in m["skipped"]] == ["DeepMimicError"]
+    assert "character file is not valid JSON" in m["skipped"][0]["reason"]
 
 
 # ---------------------------------------------------------------------------------------- whole archive
