@@ -324,3 +324,21 @@ def test_evaluator_curve_is_recorded_saved_and_resumed(tmp_path):
     plain.run(progress=False)
     for k, v in plain.model.state_dict().items():
         torch.testing.assert_close(v, again.model.state_dict()[k], rtol=0, atol=0)
+
+
+def test_emphasised_stats_divide_the_named_groups_std():
+    from mic_sim.motion.stats import FeatureStats
+    from mic_sim.prior.train import emphasised_stats
+
+    base = FeatureStats(np.linspace(-1, 1, 263), np.linspace(0.5, 2.0, 263))
+    e = emphasised_stats(base, {"root": 3.0, "ric": 2.0, "lin_vel": 5.0})
+    np.testing.assert_allclose(e.std[[0, 3]], base.std[[0, 3]] / 3, rtol=1e-6)
+    np.testing.assert_allclose(e.std[1:3], base.std[1:3] / 5, rtol=1e-6)  # named part wins over "root"
+    np.testing.assert_allclose(e.std[4:67], base.std[4:67] / 2, rtol=1e-6)
+    np.testing.assert_array_equal(e.std[67:], base.std[67:])
+    np.testing.assert_array_equal(e.mean, base.mean)
+    assert emphasised_stats(base, {}) is base
+    with pytest.raises(ValueError, match="unknown"):
+        emphasised_stats(base, {"feet": 2.0})
+    with pytest.raises(ValueError, match="> 0"):
+        emphasised_stats(base, {"ric": 0.0})

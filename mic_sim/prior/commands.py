@@ -49,6 +49,9 @@ def register(subparsers) -> None:
                         "local_vel, foot); repeat for several")
     t.add_argument("--source-weight", action="append", default=[], metavar="SOURCE=W",
                    help="clip sampling weight of a data source (default 1), e.g. lowmotion=40")
+    t.add_argument("--emphasis", action="append", default=[], metavar="GROUP=F",
+                   help="divide a feature group's std by F (F times more variance in features_norm), "
+                        "e.g. ric=3 root=3")
     t.add_argument("--eval-every", type=int, default=None,
                    help="steps between gait evaluations of the EMA prior (gait_curve.json/.png; 0: off)")
     t.add_argument("--min-len", type=int, default=None, help="shortest training crop in rows (default 40)")
@@ -110,7 +113,7 @@ def _train(args: argparse.Namespace) -> int:
     from mic_sim.motion.stats import FeatureStats
 
     from .denoiser import DenoiserConfig
-    from .train import TrainConfig, TrainData, Trainer, make_text_encoder, write_json
+    from .train import TrainConfig, TrainData, Trainer, emphasised_stats, make_text_encoder, write_json
 
     torch.set_num_threads(args.threads)
     out = Path(args.out)
@@ -167,6 +170,7 @@ def _train(args: argparse.Namespace) -> int:
             cfg.warmup = args.warmup
         cfg.group_weights = _pairs(args.group_weight, "--group-weight")
         cfg.source_weights = _pairs(args.source_weight, "--source-weight")
+        cfg.emphasis = _pairs(args.emphasis, "--emphasis")
         for key, val in [("min_len", args.min_len), ("max_len", args.max_len),
                          ("full_clip_prob", args.full_clip_prob)]:
             if val is not None:
@@ -175,10 +179,10 @@ def _train(args: argparse.Namespace) -> int:
         cfg.eval_every = args.eval_every
     enc = make_text_encoder(cfg.text_encoder, cache_path=out / "text_cache.pt")
     cfg.model["text_dim"] = enc.dim
-    stats = FeatureStats.load(data_dir / "stats.npz")
-    train = TrainData.from_dir(data_dir, "train", enc, cfg.min_len, cfg.max_len)
+    stats = emphasised_stats(FeatureStats.load(data_dir / "stats.npz"), cfg.emphasis)
+    train = TrainData.from_dir(data_dir, "train", enc, cfg.min_len, cfg.max_len, stats)
     val = (
-        TrainData.from_dir(data_dir, "val", enc, cfg.min_len, cfg.max_len)
+        TrainData.from_dir(data_dir, "val", enc, cfg.min_len, cfg.max_len, stats)
         if (data_dir / "val.npz").exists()
         else None
     )

@@ -59,6 +59,12 @@ class TrainConfig:
     # for rot_vel + lin_vel + root_y); unnamed groups weigh 1. The decode uses only the root and ric
     # channels, 67 of 263, and errors of the 3 root-velocity channels integrate over the motion.
     group_weights: dict = field(default_factory=dict)
+    # Emphasis per feature group: the group's std is divided by this factor before training, so its
+    # channels have that much more variance in features_norm (GMD scales the root channels x10 for
+    # this). Diffusion noise and the denoiser's residual error are roughly uniform per channel in
+    # features_norm, so an emphasised group ends up that many times more precise in metres. The
+    # changed std is the prior's stats (shipped in its checkpoint): downstream code sees no difference.
+    emphasis: dict = field(default_factory=dict)
     eval_every: int = 0  # steps between gait evaluations of the EMA model (0: never; see prior/gait_eval.py)
     model: dict = field(default_factory=lambda: DenoiserConfig().to_dict())
 
@@ -128,7 +134,9 @@ class TrainData:
         return dict(sorted(out.items()))
 
     @classmethod
-    def from_dir(cls, data_dir, split: str, text_encoder: TextEncoder, min_len=40, max_len=196) -> TrainData:
+    def from_dir(cls, data_dir, split: str, text_encoder: TextEncoder, min_len=40, max_len=196,
+                 stats=None) -> TrainData:
+        """The clips of one split, normalised with ``stats`` (default: the folder's stats.npz)."""
         try:
             from mic_sim.data import MotionDataset
         except ImportError:  # the package __init__ may not re-export it
@@ -136,7 +144,7 @@ class TrainData:
         from mic_sim.motion.stats import FeatureStats
 
         ds = MotionDataset(data_dir, split)
-        stats = FeatureStats.load(Path(data_dir) / "stats.npz")
+        stats = stats if stats is not None else FeatureStats.load(Path(data_dir) / "stats.npz")
         return cls(ds.feature_list(), ds.captions, stats, text_encoder, min_len, max_len, ds.sources)
 
     def __len__(self) -> int:
@@ -186,6 +194,26 @@ def channel_weights(group_weights: dict[str, float], dim: int = 263) -> torch.Te
     if (w < 0).any() or w.sum() <= 0:
         raise ValueError(f"group weights {group_weights} must be >= 0 and not all 0")
     return w
+
+
+def emphasised_stats(stats, emphasis: dict[str, float]):
+    """``FeatureStats`` whose std is divided by ``emphasis[group]`` on each named group (see TrainConfig)."""
+    from mic_sim.motion.features import FEATURE_SLICES
+    from mic_sim.motion.stats import FeatureStats
+
+    if not emphasis:
+        return stats
+    slices = {**FEATURE_SLICES, "root": slice(0, 4)}
+    unknown = set(emphasis) - set(slices)
+    if unknown:
+        raise ValueError(f"unknown feature groups {sorted(unknown)}; known: {sorted(slices)}")
+    std = np.asarray(stats.std, np.float32).copy()
+    for name in sorted(emphasis, key=lambda n: n != "root"):
+        f = float(emphasis[name])
+        if not f > 0:
+            raise ValueError(f"emphasis factors must be > 0, got {emphasis}")
+        std[slices[name]] = np.asarray(stats.std, np.float32)[slices[name]] / f
+    return FeatureStats(np.asarray(stats.mean, np.float32), std)
 
 
 def _lr_at(cfg: TrainConfig, step: int) -> float:

@@ -14,7 +14,9 @@ Shape of the network (``DenoiserConfig(arch="unet")``):
 * bottleneck: ``unet_attn_layers`` post-norm transformer layers (sinusoidal positions of the original
   frame index, key-padding mask) for the global structure of the motion (where it turns, when it stops);
 * decoder: nearest-neighbour x2, conv 3, concatenated skip, residual blocks;
-* output: per-frame GroupNorm -> Mish -> zero-initialised Conv1d(C0 -> 263, 1).
+* output: per-frame GroupNorm -> Mish -> zero-initialised Conv1d(C0 -> 263, 1), plus (with
+  ``temporal_conv`` k and the "skip" parameterisation) a per-channel temporal filter of x_t whose
+  gain per channel is a function of t, as in the transformer.
 
 The condition is one vector per motion: time_embed(sinusoid(t)) + embed_text(text_emb * keep), as in
 MDM's conditioning token, given to every block by FiLM (AdaGN, GMD). Normalisation is per frame
@@ -131,6 +133,18 @@ class UNetDenoiser(nn.Module):
         self.out_conv = nn.Conv1d(chans[0], cfg.nfeats, 1)
         nn.init.zeros_(self.out_conv.weight)
         nn.init.zeros_(self.out_conv.bias)
+        self.skip_filter = self.skip_gain = None
+        if cfg.parameterization == "skip" and cfg.temporal_conv:
+            # A direct per-channel temporal filter of x_t into the head, its gain per channel set by
+            # the timestep (as the transformer's): at low noise the head must output the noise
+            # itself, amplified by 1/√(1−ᾱ_t) (up to 40x), which a path through normalised features
+            # learns slowly; without it the U-Net stayed the identity for t <= 300 after 560 steps.
+            kf = int(cfg.temporal_conv)
+            self.skip_filter = nn.Conv1d(cfg.nfeats, cfg.nfeats, kf, padding=kf // 2, groups=cfg.nfeats)
+            self.skip_gain = nn.Linear(d, cfg.nfeats)
+            for mod in (self.skip_filter, self.skip_gain):
+                nn.init.zeros_(mod.weight)
+                nn.init.zeros_(mod.bias)
         ab = torch.as_tensor(np.cumprod(1.0 - cosine_betas(1000)), dtype=torch.float32)
         self.register_buffer("_sqrt_ab", ab.sqrt(), persistent=False)
         self.register_buffer("_sqrt_1mab", (1.0 - ab).sqrt(), persistent=False)
@@ -161,7 +175,8 @@ class UNetDenoiser(nn.Module):
         text_emb = text_emb.to(x_t.dtype)
         if cond_mask is not None:
             text_emb = text_emb * cond_mask.to(device=x_t.device, dtype=x_t.dtype)[:, None]
-        cond = self.cond_act(self.time_embed(self.t_table[t]) + self.embed_text(text_emb))
+        t_emb = self.time_embed(self.t_table[t])
+        cond = self.cond_act(t_emb + self.embed_text(text_emb))
 
         if cfg.mask_frames and lengths is not None:
             lengths = torch.as_tensor(lengths, device=x_t.device)
@@ -199,6 +214,9 @@ class UNetDenoiser(nn.Module):
             for block in self.up_blocks[k]:
                 h = block(h, cond, masks[lvl])
         out = self.out_conv(F.mish(self.out_norm(h)) * masks[0]).transpose(1, 2)
+        if self.skip_filter is not None:
+            gain = 1.0 + self.skip_gain(t_emb)[:, None, :]
+            out = out + gain * self.skip_filter(x_t.transpose(1, 2) * masks[0]).transpose(1, 2)
         if cfg.parameterization == "skip":
             out = self._sqrt_ab[t][:, None, None] * x_t + self._sqrt_1mab[t][:, None, None] * out
         return out
