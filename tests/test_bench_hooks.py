@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from mic_sim.bench.grid import BenchConfig, build_grid
 from mic_sim.bench.hooks import bench_cell, bench_method_meta, cell_samples
@@ -19,7 +20,8 @@ def test_a_real_cell_reports_every_metric_from_the_task_and_the_simulation():
     cell = _cell()
     row = bench_cell(cell)
     m = row["metrics"]
-    assert set(m) == {"skating", "max_acc", "c_err", "success", "passed"}
+    assert set(m) == {"skating", "max_acc", "c_err", "success", "passed", "sim_passed", "root_travel",
+                      "root_speed", "text_match"}
     task, samples = cell_samples(cell.config)
     j = row["arrays"]["joints"][None]
     L = samples[cell.sample].length
@@ -28,6 +30,14 @@ def test_a_real_cell_reports_every_metric_from_the_task_and_the_simulation():
     np.testing.assert_allclose(task.c_err(j, [L], [samples[0]])[0], m["c_err"], rtol=1e-5, atol=1e-7)
     assert m["success"] == bool(task.success(j, [L], [samples[0]])[0])
     assert not m["passed"] or m["success"]
+    # Pass (tracked) needs the check to pass; the check alone is stored for the paper-comparable Pass
+    assert not m["passed"] or m["sim_passed"]
+    assert (row["pass_reason"] == "task-failed-on-tracked-motion") == (m["sim_passed"] and not m["passed"])
+    # the diagnostics: the pelvis's ground path and the evaluator's motion-prompt cosine
+    step = np.linalg.norm(np.diff(j[0, :, 0][:, [0, 2]], axis=0), axis=-1)
+    assert m["root_travel"] == pytest.approx(float(step.sum()), rel=1e-5)
+    assert m["root_speed"] == pytest.approx(m["root_travel"] / (L - 1) * 20, rel=1e-9)
+    assert -1.0 <= m["text_match"] <= 1.0
     assert row["pass_reason"] == "ok" if m["passed"] else row["pass_reason"] != "ok"
     assert row["info"]["length"] == L and row["timings"]["generate_s"] > 0
 
@@ -75,7 +85,13 @@ def test_footnotes_describe_the_run_not_the_row_defaults():
     cfg = BC(protocol="cpu")
     mic = bench_method_meta("mic", cfg.cell_config("HSI-2", "mic"))["deviations"]
     assert any("DDIM 10 steps" in d for d in mic), mic
-    assert any("50 DNO-style" in d and "10-step chain" in d for d in mic), mic
+    assert any("given warm-start x_T" in d for d in mic), mic  # the shared warm start
+    ws = bench_method_meta("warm_start", cfg.cell_config("HSI-2", "warm_start"))["deviations"]
+    assert any("100 iterations of DNO's noise optimiser" in d and "lr warm-up 17" in d
+               and "10-step DDIM chain" in d for d in ws), ws
+    b = bench_method_meta("baseline_b", cfg.cell_config("HSI-2", "baseline_b"))["deviations"]
+    assert any("one step in 3" in d and "[0, 0.6]" in d for d in b), b
+    assert any("given warm-start x_T" in d for d in b) and any("eta = 0" in d for d in b), b
     mdm = bench_method_meta("mdm", cfg.cell_config("HSI-2", "mdm"))["deviations"]
     assert not any("DDIM 50" in d for d in mdm), mdm
     assert any("DDIM 50" in d for d in bench_method_meta("mdm")["deviations"])  # the row's default

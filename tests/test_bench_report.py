@@ -87,7 +87,12 @@ def test_table_has_paper_numbers_beside_ours_and_generated_footnotes(tmp_path):
     mine = rows[(rows.task == "HSI-2") & (rows.method == "mic")]
     assert row["c_err"] == pytest.approx(mine["c_err"].mean())
     assert row["unsucc"] == pytest.approx(1 - mine["success"].mean())
-    assert row["pass"] == pytest.approx(mine["passed"].mean())
+    # Pass: the check in the scene AND the task on the generated motion; Pass (tracked): on the tracked one
+    generated = mine["sim_passed"].astype(bool) & mine["success"].astype(bool)
+    assert row["pass"] == pytest.approx(generated.mean())
+    assert row["pass_tracked"] == pytest.approx(mine["passed"].mean())
+    assert row["pass_lo"] <= row["pass"] <= row["pass_hi"]
+    assert row["c_err_lo"] <= row["c_err"] <= row["c_err_hi"]
     dno = t1[(t1.task == "HSI-2") & (t1.method == "dno")].iloc[0]
     assert dno["n"] == 2 and dno["n_error"] == 1
     notes = tables["table1"].footnotes
@@ -100,7 +105,8 @@ def test_table_has_paper_numbers_beside_ours_and_generated_footnotes(tmp_path):
     run_level = len(report.protocol_footnotes(cfg, TABLES["table1"]))
     referenced = set(" ".join(t1["notes"]).split())
     assert referenced == {f"[{i}]" for i in range(run_level + 1, len(notes) + 1)}
-    assert "[7]" in dno["notes"]
+    failed = next(i for i, n in enumerate(notes, 1) if "1 of 3 cells failed" in n)
+    assert f"[{failed}]" in dno["notes"].split()
     shown = tables["table1"].display()
     assert {"C.Err.↓ ours", "C.Err.↓ paper"} <= set(shown.columns)
     assert shown.loc[(t1.task == "HSI-2") & (t1.method == "mic"), "C.Err.↓ paper"].item() == "0.009"
@@ -171,8 +177,26 @@ def test_writers_and_plots(tmp_path):
     assert (out / "figures" / "pass_reasons.png").exists()
     # HSI-1: MIC and the best baseline x 2 samples; HSI-2 (Table 4 only): MIC alone, no baseline there
     assert fakes.SCENE_CALLS == ["HSI-1"] * 4 + ["HSI-2"] * 2
-    assert "mic-sim bench run --samples 3" in (out / "results.md").read_text()
+    results = (out / "results.md").read_text()
+    assert "mic-sim bench run --samples 3" in results
     assert written["results.md"].exists()
+    # both Pass columns, with intervals, in every table, CSV and the results page
+    assert "Pass↑ ours" in md and "Pass (tracked)↑ ours" in md and "Travel (m) ours" in md
+    assert re.search(r"\| \d\.\d{3} \[\d\.\d{3}, \d\.\d{3}\] \|", md)
+    assert {"pass", "pass_lo", "pass_hi", "pass_tracked", "pass_tracked_lo", "c_err_lo", "root_travel",
+            "text_match_hi"} <= set(csv.columns)
+    # the generated analysis and the paired comparisons (MIC against every other row)
+    assert "## Analysis (generated from the stored cells)" in results
+    assert "What MIC's step-wise control adds over the warm start" in results and "Verdict:" in results
+    assert "## Paired comparisons: MIC against every other row" in results
+    paired = pd.read_csv(out / "paired.csv")
+    assert set(paired["method"]) == {"mic_separate", "warm_start", "mic_no_warm_start", "mdm", "mdm_edit",
+                                     "ik", "ik_reg", "dno", "progmogen", "realign"}
+    assert set(paired["test"]) == {"exact McNemar", "sign-flip"}
+    # the timing table books the shared warm start once, and gives what a motion costs from scratch
+    assert mic_t["warm_start_s"] == pytest.approx(0.0015)  # the warm-start cells' generate_s (samples 0, 1)
+    assert mic_t["with_warm_start_s"] == pytest.approx(0.003)
+    assert math.isnan(timing.set_index("method").loc["mdm", "warm_start_s"])
 
 
 def test_best_baseline_prefers_pass_then_unsucc():

@@ -35,8 +35,9 @@ def test_grid_dedups_shared_cells_and_seeds_are_per_sample():
     assert len(keys) == len(set(keys))
     mic_hsi2 = [c for c in cells if c.task == "HSI-2" and c.method == "mic"]
     assert len(mic_hsi2) == 2  # in Tables 1, 3, 4 and 5 but computed once
-    # Table 1: 7+7+9+9 rows, Table 2: 8, Tables 3-5 add 4+1+3 methods on HSI-2
-    assert len(cells) == 2 * (32 + 8 + 4 + 1 + 3)
+    # Table 1: 9+9+11+11 rows (with Warm start only and MIC, no warm start), Table 2: 10, Tables 3-5
+    # add 4+1+3 methods on HSI-2
+    assert len(cells) == 2 * (40 + 10 + 4 + 1 + 3)
     seeds = {(c.task, c.sample): set() for c in cells}
     for c in cells:
         seeds[(c.task, c.sample)].add(c.seed)
@@ -46,7 +47,7 @@ def test_grid_dedups_shared_cells_and_seeds_are_per_sample():
 
 def test_protocol_sample_counts_and_quick():
     cells = build_grid(BenchConfig(tables=("table2",)))
-    assert len(cells) == 8 * 544
+    assert len(cells) == 10 * 544
     quick = BenchConfig(tables=("table4",), quick=True)
     assert quick.n_samples("HSI-2") == 1 and quick.n_steps() == 10
     assert BenchConfig().n_steps() == 100
@@ -71,15 +72,15 @@ def test_config_hash_separates_configs():
 def test_error_cell_is_recorded_and_run_continues(tmp_path):
     cfg = small(extra={"fail": [["mic", 1]]})
     summary = run_bench(cfg, fakes.bench_cell, tmp_path / "r", executor="serial", progress=False)
-    assert summary.computed == summary.total == 27 and summary.errors == 1
+    assert summary.computed == summary.total == 33 and summary.errors == 1
     df = ResultStore(tmp_path / "r").dataframe()
     err = df[df["status"] == "error"]
     assert len(err) == 1 and err.iloc[0]["method"] == "mic" and err.iloc[0]["sample"] == 1
     assert "fake failure in mic sample 1" in err.iloc[0]["error"]
-    assert (df["status"] == "ok").sum() == 26
+    assert (df["status"] == "ok").sum() == 32
     # error rows count as done; --retry-errors recomputes exactly them
     again = run_bench(cfg, fakes.bench_cell, tmp_path / "r", executor="serial", progress=False)
-    assert again.computed == 0 and again.skipped == 27
+    assert again.computed == 0 and again.skipped == 33
     retry = run_bench(
         cfg, fakes.bench_cell, tmp_path / "r", executor="serial", progress=False, retry_errors=True
     )
@@ -109,7 +110,7 @@ def test_bad_cell_reference_fails_before_running(tmp_path):
 def test_resume_skips_done_cells(tmp_path):
     store = ResultStore(tmp_path / "r")
     first = run_bench(small(), fakes.bench_cell, store, executor="serial", progress=False)
-    assert first.computed == 27
+    assert first.computed == 33
     victims = sorted(store.cells_dir.glob("*.json"))[:3]
     for p in victims:
         p.unlink()
@@ -120,7 +121,7 @@ def test_resume_skips_done_cells(tmp_path):
         return fakes.bench_cell(cell)
 
     second = run_bench(small(), counting, store, executor="serial", progress=False)
-    assert second.skipped == 24 and second.computed == 3
+    assert second.skipped == 30 and second.computed == 3
     assert sorted(calls) == sorted(p.stem for p in victims)
 
 
@@ -136,7 +137,7 @@ def test_keyboard_interrupt_keeps_finished_cells(tmp_path):
     s = run_bench(small(), interrupt_after_5, tmp_path / "r", executor="serial", progress=False)
     assert s.interrupted and s.computed == 5
     s2 = run_bench(small(), fakes.bench_cell, tmp_path / "r", executor="serial", progress=False)
-    assert not s2.interrupted and s2.skipped == 5 and s2.computed == 22
+    assert not s2.interrupted and s2.skipped == 5 and s2.computed == 28
 
 
 def test_deterministic_across_worker_counts(tmp_path):
@@ -144,7 +145,7 @@ def test_deterministic_across_worker_counts(tmp_path):
     run_bench(cfg, fakes.bench_cell, tmp_path / "serial", executor=SerialExecutor(), progress=False)
     with ProcessExecutor(workers=2) as ex:
         s = run_bench(cfg, FAKE, tmp_path / "pool", executor=ex, progress=False)
-    assert s.errors == 0 and s.computed == 18
+    assert s.errors == 0 and s.computed == 22
     a = build_tables(ResultStore(tmp_path / "serial"), cfg)
     b = build_tables(ResultStore(tmp_path / "pool"), cfg)
     assert tables_equal(a, b)
@@ -159,7 +160,7 @@ def test_crashing_worker_becomes_an_error_row(tmp_path):
     cfg = small(samples=2, extra={"crash": [["baseline_b", 1]]})
     with ProcessExecutor(workers=2) as ex:
         s = run_bench(cfg, FAKE, tmp_path / "r", executor=ex, progress=False)
-    assert s.computed == s.total == 18 and s.errors == 1
+    assert s.computed == s.total == 22 and s.errors == 1
     df = ResultStore(tmp_path / "r").dataframe()
     bad = df[df["status"] == "error"].iloc[0]
     assert (bad["method"], bad["sample"]) == ("baseline_b", 1) and "WorkerCrash" in bad["error"]
@@ -216,16 +217,25 @@ def test_killed_run_resumes_to_the_same_tables(tmp_path):
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     stored = len(list(cells_dir.glob("*.json")))
-    assert 8 <= stored < 36
+    assert 8 <= stored < 44
     out = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
-    assert f"{36 - stored} new, {stored} resumed" in out.stdout
+    assert f"{44 - stored} new, {stored} resumed" in out.stdout
     cfg = small(samples=4, extra={"note": "kill test"})
     run_bench(cfg, fakes.bench_cell, tmp_path / "clean", executor="serial", progress=False)
     resumed = build_tables(ResultStore(results / "k"), cfg)
     clean = build_tables(ResultStore(tmp_path / "clean"), cfg)
     assert all(t.data["n"].eq(4).all() for t in resumed.values())
-    assert tables_equal(resumed, clean)
+    assert tables_equal(resumed, clean)  # means, rates and their intervals, to the last bit
+    # ... and so are the paired comparisons with MIC and the generated analysis of results.md
+    from mic_sim.bench import analysis
+    from mic_sim.bench.report import select_cells, task_rows
+
+    rows = [select_cells(ResultStore(p).dataframe(), cfg) for p in (results / "k", tmp_path / "clean")]
+    tm = task_rows(clean)
+    a, b = (analysis.paired_table(r, tm) for r in rows)
+    assert len(a) and a.equals(b)
+    assert analysis.analysis_markdown(rows[0], tm) == analysis.analysis_markdown(rows[1], tm)
 
 
 @pytest.mark.filterwarnings("ignore:Ray local mode unavailable")
@@ -298,7 +308,7 @@ def test_ctrl_c_stops_quickly_and_keeps_finished_cells(tmp_path):
     assert proc.returncode == 130 and time.monotonic() - t0 < 5, err
     assert "interrupted:" in out and "rerun the same command to resume" in err
     stored = len(list(cells_dir.glob("*.json")))
-    assert 4 <= stored < 40 and f"{stored}/40 cells stored" in out
+    assert 4 <= stored < 80 and f"{stored}/80 cells stored" in out
 
 
 def test_the_prior_checkpoint_content_enters_the_cell_hash(tmp_path, monkeypatch):

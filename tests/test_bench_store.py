@@ -67,7 +67,7 @@ def test_torn_file_is_ignored_and_recomputed(tmp_path):
         assert files[0].stem not in store.done_keys()
     with pytest.warns(UserWarning):
         s = run_bench(cfg, fakes.bench_cell, store, executor="serial", progress=False)
-    assert s.computed == 1 and s.skipped == 5
+    assert s.computed == 1 and s.skipped == 11  # Table 4: 4 rows x 3 samples
     redone, clean = (json.loads(p.read_bytes()) for p in (files[0], other.cells_dir / files[0].name))
     assert redone["metrics"] == clean["metrics"] and redone["seed"] == clean["seed"]
 

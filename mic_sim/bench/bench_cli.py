@@ -21,7 +21,7 @@ import shlex
 import sys
 from pathlib import Path
 
-from .grid import ALL_TABLES, PROTOCOLS, TABLES, BenchConfig
+from .grid import ALL_TABLES, PROTOCOLS, TABLES, TASKS, BenchConfig
 from .runner import run_bench
 from .store import ResultStore
 
@@ -51,25 +51,76 @@ def _tables(text: str) -> tuple[str, ...]:
     return names
 
 
+def _samples(text: str) -> int | dict[str, int]:
+    """``--samples 16`` (every task) or ``--samples HSI-2=16,HSI-3=32`` (per task; the others keep the
+    protocol's)."""
+    text = text.strip()
+    if "=" not in text:
+        try:
+            return int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"--samples: expected N or TASK=N,... , got {text!r}") from None
+    out = {}
+    for part in text.split(","):
+        task, _, n = part.partition("=")
+        task = task.strip().upper()
+        if task not in TASKS or not n.strip().isdigit():
+            raise argparse.ArgumentTypeError(
+                f"--samples: {part!r} is not TASK=N with TASK one of {', '.join(TASKS)}")
+        out[task] = int(n)
+    return out
+
+
+def _window(text: str) -> list[float]:
+    try:
+        lo, hi = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"--sim-window: expected LO,HI (normalised t), got {text!r}") from None
+    if not 0.0 <= lo <= hi <= 1.0:
+        raise argparse.ArgumentTypeError(f"--sim-window: need 0 <= LO <= HI <= 1, got {text!r}")
+    return [lo, hi]
+
+
 def _config_from_args(args) -> BenchConfig:
+    """The run's BenchConfig: the protocol's settings, then --config-json's, then the flags'.
+
+    ``--config-json`` holds a JSON object with any of ``samples`` (N or {TASK: N}), ``steps``,
+    ``simulation`` ({"window": [lo, hi], "stride": k}), ``method_configs``, ``task_configs``; other keys
+    go to ``extra`` (they enter every cell's hash)."""
     extra = {}
     if args.config_json:
         extra = json.loads(Path(args.config_json).read_text())
         if not isinstance(extra, dict):
             raise SystemExit("--config-json must hold a JSON object")
-    return BenchConfig(
-        tables=args.tables,
-        seed=args.seed,
-        samples=args.samples,
-        steps=args.steps,
-        quick=args.quick,
-        protocol=args.protocol,
-        prior=args.prior,
-        device=args.device,
-        method_configs=extra.pop("method_configs", {}),
-        task_configs=extra.pop("task_configs", {}),
-        extra=extra,
-    )
+    simulation = dict(extra.pop("simulation", None) or {})
+    if args.sim_window is not None:
+        simulation["window"] = args.sim_window
+    if args.sim_stride is not None:
+        simulation["stride"] = args.sim_stride
+    samples, steps = extra.pop("samples", None), extra.pop("steps", None)
+    try:
+        return BenchConfig(
+            tables=args.tables,
+            seed=args.seed,
+            samples=args.samples if args.samples is not None else samples,
+            steps=args.steps if args.steps is not None else steps,
+            quick=args.quick,
+            protocol=args.protocol,
+            prior=args.prior,
+            device=args.device,
+            method_configs=extra.pop("method_configs", {}),
+            task_configs=extra.pop("task_configs", {}),
+            extra=extra,
+            simulation=simulation or None,
+        )
+    except ValueError as err:
+        raise SystemExit(f"bench: {err}") from None
+
+
+def reports_dir(args, quick: bool = False) -> str:
+    """Where tables and figures go (--out)."""
+    return args.reports
 
 
 def _store(args) -> ResultStore:
@@ -110,10 +161,18 @@ def _add_config(p: argparse.ArgumentParser) -> None:
         choices=tuple(PROTOCOLS),
         default="cpu",
         help="cpu (default): fewer samples, 10 DDIM steps, smaller budgets, fits ~1 h on 2 cores; "
-        "paper: 32 motions per task (544 for HSI-1), DDIM 100 (days on a CPU)",
+        "cpu_target: DDIM 50, 16 motions per open-set task, the simulation on every step (for a faster "
+        "prior; not timed yet); paper: 32 motions per task (544 for HSI-1), DDIM 100 (days on a CPU)",
     )
-    p.add_argument("--samples", type=int, default=None, help="samples per task (default: the protocol's)")
+    p.add_argument("--samples", type=_samples, default=None,
+                   help="motions per task: N, or TASK=N,... (default: the protocol's)")
     p.add_argument("--steps", type=int, default=None, help="DDIM steps (default: the protocol's; quick: 10)")
+    p.add_argument("--sim-stride", type=int, default=None,
+                   help="MIC's rows and Baselines B-D query the simulation criterion on every k-th DDIM step "
+                   "(default: the protocol's; cpu: 3, paper: 1)")
+    p.add_argument("--sim-window", type=_window, default=None,
+                   help="... on steps with normalised t in LO,HI (default: the protocol's; cpu: 0,0.6; "
+                   "paper: 0,1)")
     p.add_argument("--seed", type=int, default=10, help="base seed; per-sample seeds derive from it")
     p.add_argument(
         "--prior",
@@ -133,10 +192,11 @@ def _add_config(p: argparse.ArgumentParser) -> None:
 def _write_reports(args, store: ResultStore, config: BenchConfig, hooks: dict) -> None:
     from .report import write_reports
 
+    out = reports_dir(args, config.quick)
     written = write_reports(
         store,
         config,
-        args.reports,
+        out,
         set_metrics_fn=hooks.get("bench_set_metrics"),
         method_meta=hooks.get("bench_method_meta"),
         task_meta=hooks.get("bench_task_meta"),
@@ -144,7 +204,7 @@ def _write_reports(args, store: ResultStore, config: BenchConfig, hooks: dict) -
         plots=not args.no_plots,
         command=args.command_line,
     )
-    print(f"reports: {len(written)} files in {args.reports}")
+    print(f"reports: {len(written)} files in {out}")
 
 
 def cmd_run(args) -> int:

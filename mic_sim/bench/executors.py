@@ -180,11 +180,16 @@ def crash_row(cell: Cell, message: str) -> dict:
 
 
 class Executor:
-    """Runs cells and yields ``(cell, row, arrays)`` as each finishes (in completion order)."""
+    """Runs cells and yields ``(cell, row, arrays)`` as each finishes (in completion order).
+
+    ``prepare(cell) -> cell``, when given, is applied to each cell just before it is submitted (the
+    runner attaches the stored arrays a cell starts from, so only the cells in flight hold them).
+    """
 
     name = "base"
 
-    def run(self, fn, cells: Iterable[Cell]) -> Iterator[tuple[Cell, dict, dict]]:
+    def run(self, fn, cells: Iterable[Cell], prepare: Callable[[Cell], Cell] | None = None
+            ) -> Iterator[tuple[Cell, dict, dict]]:
         raise NotImplementedError
 
     def shutdown(self, cancel: bool = False) -> None:
@@ -205,9 +210,9 @@ class SerialExecutor(Executor):
     def __init__(self, threads: int | None = None):
         self.threads = threads
 
-    def run(self, fn, cells):
+    def run(self, fn, cells, prepare=None):
         for cell in cells:
-            row, arrays = execute_cell(fn, cell, self.threads)
+            row, arrays = execute_cell(fn, prepare(cell) if prepare else cell, self.threads)
             yield cell, row, arrays
 
 
@@ -220,6 +225,7 @@ class ProcessExecutor(Executor):
         self.workers = max(1, int(workers or os.cpu_count() or 1))
         self.threads = threads
         self._pool: ProcessPoolExecutor | None = None
+        self._prepare: Callable[[Cell], Cell] = lambda c: c
 
     def _ensure_pool(self, workers: int | None = None) -> ProcessPoolExecutor:
         if self._pool is None:
@@ -231,8 +237,9 @@ class ProcessExecutor(Executor):
             )
         return self._pool
 
-    def run(self, fn, cells):
+    def run(self, fn, cells, prepare=None):
         # Keep a bounded window in flight so an interrupt cancels little and memory stays flat.
+        self._prepare = prepare or (lambda c: c)
         window = 4 * self.workers
         queue = deque(cells)
         pending: dict = {}
@@ -242,7 +249,7 @@ class ProcessExecutor(Executor):
             while queue and len(pending) < window:
                 cell = queue.popleft()
                 try:
-                    pending[pool.submit(execute_cell, fn, cell, self.threads)] = cell
+                    pending[pool.submit(execute_cell, fn, self._prepare(cell), self.threads)] = cell
                 except BrokenProcessPool:
                     broken.append(cell)
                     break
@@ -259,7 +266,7 @@ class ProcessExecutor(Executor):
                     if queue and not broken:
                         nxt = queue.popleft()
                         try:
-                            pending[pool.submit(execute_cell, fn, nxt, self.threads)] = nxt
+                            pending[pool.submit(execute_cell, fn, self._prepare(nxt), self.threads)] = nxt
                         except BrokenProcessPool:
                             broken.append(nxt)
             if broken:
@@ -275,7 +282,7 @@ class ProcessExecutor(Executor):
         for cell in suspects:
             pool = self._ensure_pool(workers=1)
             try:
-                row, arrays = pool.submit(execute_cell, fn, cell, self.threads).result()
+                row, arrays = pool.submit(execute_cell, fn, self._prepare(cell), self.threads).result()
             except BrokenProcessPool as err:
                 self.shutdown(cancel=True)
                 row, arrays = crash_row(cell, f"worker process died while running this cell ({err})"), {}
@@ -345,10 +352,11 @@ class RayExecutor(Executor):
         self._remote = ray.remote(num_cpus=1)(execute_cell)
         self._refs: dict = {}
 
-    def run(self, fn, cells):
+    def run(self, fn, cells, prepare=None):
         ray = self.ray
         fn_ref = ray.put(fn)
-        self._refs = {self._remote.remote(fn_ref, cell, self.threads): cell for cell in cells}
+        prep = prepare or (lambda c: c)
+        self._refs = {self._remote.remote(fn_ref, prep(cell), self.threads): cell for cell in cells}
         while self._refs:
             done, _ = ray.wait(list(self._refs), num_returns=1)
             for ref in done:

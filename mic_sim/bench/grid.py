@@ -31,6 +31,8 @@ METHOD_LABELS: dict[str, str] = {
     "baseline_b": "Baseline B",
     "baseline_c": "Baseline C",
     "baseline_d": "Baseline D",
+    "warm_start": "Warm start only",
+    "mic_no_warm_start": "MIC, no warm start",
     "mic": "MIC",
     "mic_separate": "Separate handling",
     "mic_no_regulation": "w/o regulation",
@@ -38,9 +40,16 @@ METHOD_LABELS: dict[str, str] = {
     "mic_no_coordination": "w/o coordination",
 }
 
-# Per-sample metrics every cell reports and the table columns derived from them.
-SAMPLE_METRICS = ("skating", "max_acc", "c_err", "success", "passed")
-TABLE_METRICS = ("skating", "max_acc", "c_err", "unsucc", "pass")
+# Per-sample metrics every cell reports (required) and the table columns derived from them.
+# ``passed`` is the tracked form (the check passes in the task's scene AND the task succeeds on the
+# simulated, tracked motion); ``sim_passed`` is the check alone, from which the report derives the
+# paper-comparable ``pass`` = sim_passed AND success (on the generated motion).
+SAMPLE_METRICS = ("skating", "max_acc", "c_err", "success", "passed", "sim_passed")
+# Optional per-sample diagnostics (NaN where a cell does not report them): the pelvis's ground-plane
+# path length (m) and mean speed (m/s), and the evaluator's cosine between motion and prompt.
+DIAGNOSTIC_METRICS = ("root_travel", "root_speed", "text_match")
+TABLE_METRICS = ("skating", "max_acc", "c_err", "unsucc", "pass", "pass_tracked", "root_travel", "text_match")
+RATE_METRICS = ("unsucc", "pass", "pass_tracked")  # Wilson intervals; the others are means (bootstrap)
 SET_METRICS = ("fid", "diversity", "r_prec_top3")
 METRIC_LABELS = {
     "skating": "Skating↓",
@@ -48,6 +57,9 @@ METRIC_LABELS = {
     "c_err": "C.Err.↓",
     "unsucc": "Unsucc.↓",
     "pass": "Pass↑",
+    "pass_tracked": "Pass (tracked)↑",
+    "root_travel": "Travel (m)",
+    "text_match": "Text match",
     "fid": "FID↓",
     "diversity": "Diversity→",
     "r_prec_top3": "R-prec.(Top3)↑",
@@ -62,52 +74,90 @@ PAPER_PROTOCOL: dict[str, Any] = {
     "mic_samples_m": 16,
 }
 
+# MIC's rows: the paper's method, its Table 4/5 ablations and "MIC, no warm start" (Eqs. 9-13 alone).
+MIC_ROWS = ("mic", "mic_separate", "mic_no_regulation", "mic_no_allocation", "mic_no_coordination",
+            "mic_no_warm_start")
+TABLE3_BASELINES = ("baseline_a", "baseline_b", "baseline_c", "baseline_d")
+# Rows that start from the run's one shared warm start (issue #18): the paper's ablations change the
+# criterion handling or the coordination, not the initialisation. A row's ``method_configs`` entry
+# ``{"warm_start": false}`` makes it start from the seed's x_T instead.
+WARM_STARTED = ("mic", "mic_separate", "mic_no_regulation", "mic_no_allocation", "mic_no_coordination",
+                *TABLE3_BASELINES)
+WARM_START = "warm_start"  # the warm start's own row, "Warm start only"
+OURS = (*MIC_ROWS, WARM_START)  # everything that is not a comparison baseline
+# The warm start's budget is DNO's row's (so that "MIC vs DNO" reads as "DNO plus MIC's step-wise
+# control vs DNO"): these settings are copied from the run's DNO configuration.
+WARM_START_FROM_DNO = ("iters", "lr", "warmup", "decorrelate_scale", "normalize_grad", "guidance")
+# Rows that query the simulation criterion on candidates, and so follow the protocol's query schedule.
+SIMULATION_SCHEDULED = (*MIC_ROWS, "baseline_b", "baseline_c", "baseline_d")
+# Every row that starts from the shared warm start samples with the deterministic chain the warm start
+# was optimised through (DDIM eta = 0; criterion control enters as the mean shift sigma_c u, see
+# mic_sim.control.controller), in every protocol: otherwise the optimised x_T loses its meaning.
+ROW_DEFAULTS: dict[str, dict] = {
+    **{m: {"config": {"eta": 0.0}} for m in MIC_ROWS},
+    **{m: {"eta": 0.0} for m in TABLE3_BASELINES},
+}
+
 # What fits the 2-core CPU the benchmark is meant to finish on in under two hours (issue #8): the
 # same grid, fewer samples, a 10-step DDIM chain for every row, and smaller optimisation budgets.
-# Every number here becomes a footnote of every table it touches (``protocol_notes``).
+# Every setting here becomes a footnote of every table it touches (``BenchConfig.protocol_notes`` and
+# the rows' deviations). Each protocol has:
+#   samples: motions per task and row;  steps: DDIM steps of every row's chain;
+#   simulation: MIC's (and Baselines B-D's) simulation-criterion query schedule, ``window`` in
+#     normalised t and ``stride`` in steps (the paper: every step, [0, 1] and 1);
+#   method_configs: per-row settings under the run's own (``--config-json``);  notes: extra footnotes.
 # Warm-ups follow the reference's share of the budget (DNO: 50 of 300 iterations) when the budget is
-# cut: DNO's fixed 50 would spend half of 100 iterations, and half of MIC's 50, at a reduced rate.
-_MIC_CPU = {"warm_start_iters": 50, "warm_start_warmup": 8,
-            "config": {"eta": 0.0, "simulation_window": [0.0, 0.6], "simulation_stride": 3,
-                       "objective_clip": 1.0}}
+# cut: DNO's fixed 50 would spend half of 100 iterations at a reduced rate.
+EVERY_STEP = {"window": [0.0, 1.0], "stride": 1}
 PROTOCOLS: dict[str, dict[str, Any]] = {
     "paper": {"samples": dict(PAPER_PROTOCOL["samples"]), "steps": PAPER_PROTOCOL["steps"],
-              "method_configs": {}, "notes": []},
+              "simulation": dict(EVERY_STEP), "method_configs": {}, "notes": []},
     "cpu": {
         "samples": {"HSI-1": 8, "HSI-2": 6, "HSI-3": 8, "GEO-1": 4, "HOI-1": 4},
         "steps": 10,
+        "simulation": {"window": [0.0, 0.6], "stride": 3},
         "method_configs": {
             "dno": {"iters": 100, "warmup": 17},
-            **{m: _MIC_CPU for m in ("mic", "mic_separate", "mic_no_regulation", "mic_no_allocation",
-                                     "mic_no_coordination")},
+            **{m: {"config": {"objective_clip": 1.0}} for m in MIC_ROWS},
         },
         "notes": [
             "CPU protocol (`--protocol cpu`, the default of `tox -e bench`): every row samples with the "
-            "same 10-step DDIM chain (paper: 100) so that the whole grid fits about an hour on 2 cores.",
-            "MIC rows: 50 warm-start iterations (DNO's optimiser through the same 10-step chain, lr "
-            "warm-up 8 iterations), then "
-            "the step-wise control with DDIM eta = 0 (control enters as the mean shift sigma_c u, see "
-            "mic_sim.control.controller) so that the warm-started x_T keeps its meaning; the simulation "
-            "criterion is queried on every 3rd step with normalised t <= 0.6 (paper: every step); each "
-            "objective control is bounded to RMS 1 noise unit over its scope (MICConfig.objective_clip; "
-            "the paper has no bound).",
-            "DNO: 100 iterations (reference editing evaluation: 300) with a 17-iteration lr warm-up "
-            "(reference: 50 of 300; the same share of the budget).",
+            "same short DDIM chain so that the whole grid fits about an hour on 2 cores; each objective "
+            "control of MIC's rows is bounded to RMS 1 noise unit over its scope "
+            "(MICConfig.objective_clip; the paper has no bound).",
+        ],
+    },
+    # The issue #18 target for the CPU machine once the prior samples fast enough (not the default, not
+    # timed yet): DDIM 50, 16 motions per open-set task (32 for HSI-1), the simulation criterion on
+    # every step as in the paper. Raise the defaults by running `--protocol cpu_target`.
+    "cpu_target": {
+        "samples": {"HSI-1": 32, "HSI-2": 16, "HSI-3": 16, "GEO-1": 16, "HOI-1": 16},
+        "steps": 50,
+        "simulation": dict(EVERY_STEP),
+        "method_configs": {
+            "dno": {"iters": 100, "warmup": 17},
+            **{m: {"config": {"objective_clip": 1.0}} for m in MIC_ROWS},
+        },
+        "notes": [
+            "CPU target protocol (`--protocol cpu_target`): DDIM 50 for every row, 16 motions per "
+            "open-set task, the simulation criterion queried on every step; each objective control of "
+            "MIC's rows is bounded to RMS 1 noise unit over its scope (MICConfig.objective_clip).",
         ],
     },
 }
 # --quick: one sample per task and small optimisation budgets: a smoke run of every row in minutes.
-_MIC_QUICK = {"warm_start_iters": 10, "config": {"eta": 0.0, "simulation_window": [0.0, 0.6],
-                                                 "simulation_stride": 3}}
+QUICK_SIMULATION = {"window": [0.0, 0.6], "stride": 3}
 QUICK_METHOD_CONFIGS: dict[str, dict] = {
-    "dno": {"iters": 20},
+    "dno": {"iters": 20, "warmup": 3},
     "progmogen": {"iters": 10, "lr_epochs": None},
-    **{m: _MIC_QUICK for m in ("mic", "mic_separate", "mic_no_regulation", "mic_no_allocation",
-                               "mic_no_coordination")},
 }
 
-_T1_BASE = ("mdm", "ik", "ik_reg", "dno", "progmogen", "realign", "mic")
-_T1_EDIT = ("mdm", "mdm_edit", "priormdm", "ik", "ik_reg", "dno", "progmogen", "realign", "mic")
+# Wherever MIC appears, two rows of ours go before it (issue #18): "Warm start only" (the shared warm
+# start sampled with no step-wise control) and "MIC, no warm start" (Eqs. 9-13 alone); with Table 5
+# they show what each part of MIC adds.
+WITH_MIC = (WARM_START, "mic_no_warm_start", "mic")
+_T1_BASE = ("mdm", "ik", "ik_reg", "dno", "progmogen", "realign", *WITH_MIC)
+_T1_EDIT = ("mdm", "mdm_edit", "priormdm", "ik", "ik_reg", "dno", "progmogen", "realign", *WITH_MIC)
 
 
 @dataclass(frozen=True)
@@ -136,25 +186,25 @@ TABLES: dict[str, TableSpec] = {
     "table2": TableSpec(
         "table2",
         "Table 2: known scenario (HSI-1)",
-        tuple(
-            ("HSI-1", m) for m in ("mdm", "mdm_edit", "ik", "ik_reg", "dno", "progmogen", "realign", "mic")
-        ),
+        tuple(("HSI-1", m) for m in ("mdm", "mdm_edit", "ik", "ik_reg", "dno", "progmogen", "realign",
+                                     *WITH_MIC)),
         TABLE_METRICS + SET_METRICS,
     ),
     "table3": TableSpec(
         "table3",
         "Table 3: criterion-based constraint formulation (HSI-2)",
-        tuple(("HSI-2", m) for m in ("baseline_a", "baseline_b", "baseline_c", "baseline_d", "mic")),
+        tuple(("HSI-2", m) for m in (*TABLE3_BASELINES, *WITH_MIC)),
     ),
     "table4": TableSpec(
         "table4",
         "Table 4: unified mechanism (HSI-2)",
-        (("HSI-2", "mic_separate"), ("HSI-2", "mic")),
+        tuple(("HSI-2", m) for m in ("mic_separate", *WITH_MIC)),
     ),
     "table5": TableSpec(
         "table5",
         "Table 5: constraint coordination (HSI-2)",
-        tuple(("HSI-2", m) for m in ("mic_no_regulation", "mic_no_allocation", "mic_no_coordination", "mic")),
+        tuple(("HSI-2", m) for m in ("mic_no_regulation", "mic_no_allocation", "mic_no_coordination",
+                                     *WITH_MIC)),
     ),
 }
 
@@ -173,7 +223,7 @@ EXTRA_TABLES: dict[str, TableSpec] = {
     "mic_vs_mdm": TableSpec(
         "mic_vs_mdm",
         "MIC against unconstrained sampling on HSI-2 and HSI-3 (not a paper table)",
-        (("HSI-2", "mdm"), ("HSI-2", "mic"), ("HSI-3", "mdm"), ("HSI-3", "mic")),
+        tuple((t, m) for t in ("HSI-2", "HSI-3") for m in ("mdm", *WITH_MIC)),
     ),
 }
 ALL_TABLES: dict[str, TableSpec] = {**TABLES, **EXTRA_TABLES}
@@ -238,7 +288,12 @@ def sample_seed(base_seed: int, task: str, sample: int) -> int:
 
 @dataclass(frozen=True)
 class Cell:
-    """One unit of work: sample ``sample`` of ``task`` generated by ``method`` under ``config``."""
+    """One unit of work: sample ``sample`` of ``task`` generated by ``method`` under ``config``.
+
+    ``deps``: keys of the cells this one starts from (the shared warm start), which the runner computes
+    first; ``inputs``: their stored arrays (key -> {name: array}), attached by the runner just before
+    the cell is submitted. Neither enters the key: the dependency is in the config (its hash).
+    """
 
     task: str
     method: str
@@ -246,24 +301,47 @@ class Cell:
     seed: int
     config_hash: str
     config: dict = field(default_factory=dict, compare=False, hash=False)
+    deps: tuple[str, ...] = field(default=(), compare=False, hash=False)
+    inputs: dict = field(default_factory=dict, compare=False, hash=False, repr=False)
 
     @property
     def key(self) -> str:
         """File-name safe and unique per (task, method, sample, config hash)."""
-        task = self.task.replace("/", "_")
-        return f"{task}__{self.method}__{self.sample:05d}__{self.config_hash}"
+        return cell_key(self.task, self.method, self.sample, self.config_hash)
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        return {k: v for k, v in asdict(self).items() if k != "inputs"}
+
+
+def cell_key(task: str, method: str, sample: int, config_hash: str) -> str:
+    return f"{task.replace('/', '_')}__{method}__{int(sample):05d}__{config_hash}"
+
+
+# Revision of what a cell reports: 2 adds ``sim_passed`` and the diagnostics (root travel, text match),
+# so cells stored before are recomputed instead of leaving those columns half empty.
+CELL_REVISION = 2
+
+
+def _merge(*layers: dict) -> dict:
+    """Row settings, later layers winning; MICConfig overrides under ``config`` merge key by key."""
+    out: dict = {}
+    for layer in layers:
+        layer = dict(layer or {})
+        if "config" in layer and "config" in out:
+            layer["config"] = {**out["config"], **(layer["config"] or {})}
+        out.update(layer)
+    return out
 
 
 @dataclass
 class BenchConfig:
-    """Everything that fixes a run's numbers. ``samples``/``steps`` of None mean the paper protocol.
+    """Everything that fixes a run's numbers. ``samples``/``steps`` of None mean the protocol's.
 
-    ``quick`` uses ``quick_samples`` per task and ``quick_steps`` (a smoke run). ``method_configs`` and
-    ``task_configs`` are opaque per-method / per-task settings handed to the cell function; they enter
-    the cell's config hash, so changing them recomputes exactly the cells they affect.
+    ``quick`` uses ``quick_samples`` per task and ``quick_steps`` (a smoke run). ``simulation``
+    (``{"window": [lo, hi], "stride": k}``) replaces the protocol's simulation query schedule of MIC's
+    rows and Baselines B-D. ``method_configs`` and ``task_configs`` are opaque per-method / per-task
+    settings handed to the cell function; they enter the cell's config hash, so changing them
+    recomputes exactly the cells they affect.
     """
 
     tables: tuple[str, ...] = tuple(TABLES)
@@ -279,10 +357,19 @@ class BenchConfig:
     method_configs: dict[str, dict] = field(default_factory=dict)
     task_configs: dict[str, dict] = field(default_factory=dict)
     extra: dict[str, Any] = field(default_factory=dict)
+    simulation: dict[str, Any] | None = None
 
     def __post_init__(self):
         if self.protocol not in PROTOCOLS:
             raise ValueError(f"unknown protocol {self.protocol!r}; known: {sorted(PROTOCOLS)}")
+        if isinstance(self.samples, dict):
+            unknown = sorted(set(self.samples) - set(TASKS))
+            if unknown:
+                raise ValueError(f"samples for unknown task(s) {unknown}; known: {', '.join(TASKS)}")
+        sched = self.simulation_schedule()
+        lo, hi = sched["window"]
+        if not (0.0 <= lo <= hi <= 1.0) or int(sched["stride"]) < 1:
+            raise ValueError(f"simulation schedule needs 0 <= lo <= hi <= 1 and stride >= 1, got {sched}")
 
     def n_samples(self, task: str) -> int:
         if isinstance(self.samples, dict) and task in self.samples:
@@ -298,25 +385,78 @@ class BenchConfig:
             return int(self.steps)
         return self.quick_steps if self.quick else int(PROTOCOLS[self.protocol]["steps"])
 
+    def simulation_schedule(self) -> dict:
+        """``{"window": [lo, hi], "stride": k}``: on which DDIM steps MIC's rows and Baselines B-D query
+        the simulation criterion (the run's own, else --quick's, else the protocol's)."""
+        base = QUICK_SIMULATION if self.quick else PROTOCOLS[self.protocol]["simulation"]
+        out = {**base, **(self.simulation or {})}
+        return {"window": [float(out["window"][0]), float(out["window"][1])], "stride": int(out["stride"])}
+
+    def _schedule_layer(self, method: str) -> dict:
+        if method not in SIMULATION_SCHEDULED:
+            return {}
+        s = self.simulation_schedule()
+        sched = {"simulation_window": list(s["window"]), "simulation_stride": s["stride"]}
+        return {"config": sched} if method in MIC_ROWS else sched
+
     def method_config(self, method: str) -> dict:
-        """The protocol's settings of a row (``--quick``'s when quick), under the run's own."""
+        """A row's settings: every protocol's row defaults (``ROW_DEFAULTS``), the simulation query
+        schedule, the protocol's (``--quick``'s when quick) and the run's own, later ones winning.
+
+        The warm start's (``warm_start``) starts from DNO's row's budget (``WARM_START_FROM_DNO``), so
+        that it equals DNO's whatever the protocol; the run may still set its own.
+        """
         base = QUICK_METHOD_CONFIGS if self.quick else PROTOCOLS[self.protocol]["method_configs"]
-        out = dict(base.get(method, {}))
-        own = dict(self.method_configs.get(method, {}))
-        if "config" in out and "config" in own:
-            own["config"] = {**out["config"], **own["config"]}
-        out.update(own)
-        return out
+        own = self.method_configs.get(method, {})
+        if method == WARM_START:
+            dno = self.method_config("dno")
+            budget = {k: dno[k] for k in WARM_START_FROM_DNO if k in dno}
+            return _merge(budget, base.get(method, {}), own)
+        return _merge(ROW_DEFAULTS.get(method, {}), self._schedule_layer(method), base.get(method, {}), own)
+
+    def uses_warm_start(self, method: str) -> bool:
+        """Does this row start from the run's shared warm start (``WARM_STARTED``, not switched off)?"""
+        return method in WARM_STARTED and self.method_config(method).get("warm_start", True) is not False
+
+    def warm_start_hash(self, task: str) -> str:
+        return stable_hash(self.cell_config(task, WARM_START))
 
     def protocol_notes(self) -> list[str]:
-        return [] if self.quick else list(PROTOCOLS[self.protocol]["notes"])
+        """Run-level footnotes generated from the resolved settings (never typed per run)."""
+        notes = [] if self.quick else list(PROTOCOLS[self.protocol]["notes"])
+        s = self.simulation_schedule()
+        lo, hi = s["window"]
+        if s["stride"] == 1 and (lo, hi) == (0.0, 1.0):
+            notes.append("MIC's rows and Baselines B-D query the simulation criterion on every DDIM step "
+                         "(as the paper).")
+        else:
+            every = "every step" if s["stride"] == 1 else f"every {_ordinal(s['stride'])} step"
+            notes.append(f"MIC's rows and Baselines B-D query the simulation criterion on {every} with "
+                         f"normalised t in [{lo:g}, {hi:g}] (paper: every step); on the other steps it adds "
+                         "no control (mic_sim.bench.grid.PROTOCOLS, --sim-stride / --sim-window).")
+        started = [METHOD_LABELS.get(m, m) for m in WARM_STARTED if self.uses_warm_start(m)]
+        if started:
+            ws, dno = self.method_config(WARM_START), self.method_config("dno")
+            differ = {k: (ws.get(k), dno.get(k)) for k in WARM_START_FROM_DNO if ws.get(k) != dno.get(k)}
+            budget = ("Its optimisation budget equals DNO's row's (the Warm start only row's note gives it)."
+                      if not differ else "Its budget differs from DNO's row's: " + ", ".join(
+                          f"{k} {a} (DNO: {'default' if b is None else b})" for k, (a, b) in differ.items())
+                      + ".")
+            notes.append(
+                "One warm start per task sample, computed once (the 'Warm start only' row) and shared by "
+                f"{', '.join(started)}; every row that starts from it samples with DDIM eta = 0, the "
+                "deterministic chain it was optimised through (controls enter as the mean shift "
+                f"sigma_c u, mic_sim.control.controller). {budget}")
+        return notes
 
     def cell_config(self, task: str, method: str) -> dict:
         """What the cell function receives and what its hash covers (never the table).
 
         ``n_samples`` is included because a task's sample draw may depend on it (``Task.samples(n, seed)``
         draws its per-sample seeds without replacement), so a cell reads its sample as
-        ``task.samples(config["n_samples"], config["seed"])[cell.sample]``.
+        ``task.samples(config["n_samples"], config["seed"])[cell.sample]``. A row that starts from the
+        shared warm start carries ``warm_start`` = the warm start's hash and settings, so a changed warm
+        start recomputes its dependents.
         """
         out = {
             "task": task,
@@ -332,16 +472,32 @@ class BenchConfig:
             "method_config": self.method_config(method),
             "task_config": self.task_configs.get(task, {}),
             "extra": self.extra,
+            "cell_revision": CELL_REVISION,
         }
         revision = task_revision(task)
         if revision != 1:  # absent for revision 1, so the cells stored before revisions stay valid
             out["task_revision"] = revision
+        if self.uses_warm_start(method):
+            out["warm_start"] = {"hash": self.warm_start_hash(task),
+                                 "method_config": self.method_config(WARM_START)}
         return out
 
     def to_dict(self) -> dict:
         out = asdict(self)
         out["tables"] = list(self.tables)
         return out
+
+
+def _ordinal(k: int) -> str:
+    return f"{k}{'th' if 10 <= k % 100 <= 20 else {1: 'st', 2: 'nd', 3: 'rd'}.get(k % 10, 'th')}"
+
+
+def warm_start_key(cell_config: dict, sample: int) -> str | None:
+    """The key of the shared warm-start cell a dependent cell (its ``cell_config``) starts from."""
+    ws = cell_config.get("warm_start")
+    if not ws:
+        return None
+    return cell_key(cell_config["task"], WARM_START, sample, ws["hash"])
 
 
 def table_specs(names: tuple[str, ...] | list[str]) -> list[TableSpec]:
@@ -352,17 +508,25 @@ def table_specs(names: tuple[str, ...] | list[str]) -> list[TableSpec]:
 
 
 def build_grid(config: BenchConfig) -> list[Cell]:
-    """All cells the selected tables need, each (task, method, sample) once, in a fixed order."""
+    """All cells the selected tables need, each (task, method, sample) once, in a fixed order.
+
+    A row that starts from the shared warm start depends on the warm-start cell of its (task, sample),
+    which is added to the grid even when no selected table prints the "Warm start only" row.
+    """
     pairs: dict[tuple[str, str], None] = {}
     for spec in table_specs(config.tables):
         for task, method in spec.rows:
             if task not in TASKS:
                 raise ValueError(f"table {spec.name}: unknown task {task!r}")
+            if config.uses_warm_start(method):
+                pairs[(task, WARM_START)] = None
             pairs[(task, method)] = None
     cells = []
     for task, method in pairs:
         cfg = config.cell_config(task, method)
         h = stable_hash(cfg)
         for s in range(config.n_samples(task)):
-            cells.append(Cell(task, method, s, sample_seed(config.seed, task, s), h, cfg))
+            ws = warm_start_key(cfg, s)
+            cells.append(Cell(task, method, s, sample_seed(config.seed, task, s), h, cfg,
+                              deps=(ws,) if ws else ()))
     return cells

@@ -7,8 +7,18 @@ composes the parts and nothing else:
 1. the task gives sample ``cell.sample`` (prompt, length, targets, constraints, scene);
 2. the method generates a motion from the shipped prior with exactly those constraints;
 3. the task's post-processing (goal relaxation, when the run turns it on) applies to every row;
-4. metrics: skating and max acc (ProgMoGen's formulas), C.Err and success (the task's), and Pass =
-   the simulation check passes in the task's scene AND the task succeeds on the tracked motion.
+4. metrics: skating and max acc (ProgMoGen's formulas), C.Err and success (the task's), the
+   simulation check in the task's scene (``sim_passed``), ``passed`` = it passes AND the task succeeds
+   on the tracked motion (the report's "Pass (tracked)"; its "Pass" is sim_passed AND success on the
+   generated motion), and the degenerate-motion diagnostics: the pelvis's ground-plane path length
+   (``root_travel``, m) and mean speed (``root_speed``, m/s), and ``text_match``, the cosine between
+   the project evaluator's embeddings of the motion and of its prompt (mic_sim.metrics.evaluator).
+
+A row that starts from the shared warm start (``cell.config["warm_start"]``) receives the warm-start
+cell's stored arrays in ``cell.inputs`` (the runner attaches them) and starts from its ``noise``; it
+records the key and the digest of the x_T it read (``info["warm_start_key"]``,
+``info["warm_start_sha256"]``). The warm-start cell itself (method ``warm_start``, the "Warm start
+only" row) stores its x_T as the array ``noise``.
 
 Workers are separate processes; the prior and the evaluator are loaded once per process.
 """
@@ -20,7 +30,11 @@ from functools import lru_cache
 
 import numpy as np
 
+from ..metrics.gait import root_travel
 from ..metrics.quality import max_acceleration, skating_ratio
+from ..motion.skeleton import FPS
+from .grid import warm_start_key
+from .store import array_digest
 
 # The grid's task ids are the paper's names; the task registry uses short names.
 _TASK_IDS = {"HSI-1": "hsi1", "HSI-2": "hsi2", "HSI-3": "hsi3", "GEO-1": "geo1", "HOI-1": "hoi1"}
@@ -73,6 +87,9 @@ def _method_overrides(cfg: dict, method_name: str, task_name: str) -> dict:
     params = {k: v for k, v in params.items() if k in fields}
     # a run's own method settings are not filtered: a misspelt one is an error (get_method says which)
     own = dict(cfg.get("method_config") or {})
+    own.pop("warm_start", None)  # the grid's switch (start from the shared warm start or not)
+    if cfg.get("warm_start"):
+        params["warm_start"] = "given"  # the row's x_T is the shared warm start (cell.inputs)
     if "config" in own and "config" in params:  # MICConfig overrides merge, they do not replace
         own["config"] = {**params["config"], **own["config"]}
     params.update(own)
@@ -89,8 +106,10 @@ def bench_cell(cell) -> dict:
     prior = _prior(cfg.get("prior", "shipped"), cfg.get("device", "cpu"))
     method = get_method(cell.method, **_method_overrides(cfg, cell.method, task.name))
 
+    init_noise, ws_info = _warm_start_input(cell)
     t0 = time.perf_counter()
-    out = method.generate(prior, [sample.prompt], [sample.length], sample.constraints, [sample.seed])
+    out = method.generate(prior, [sample.prompt], [sample.length], sample.constraints, [sample.seed],
+                          **({} if init_noise is None else {"init_noise": init_noise}))
     generate_s = time.perf_counter() - t0
 
     lengths = np.array([sample.length])
@@ -104,6 +123,26 @@ def bench_cell(cell) -> dict:
     c_err = float(task.c_err(joints, lengths, [sample])[0])
     success = bool(task.success(joints, lengths, [sample])[0])
     L = int(sample.length)
+    t2 = time.perf_counter()
+    travel = float(root_travel(joints, lengths)[0])
+    text_match, text_note = _text_match(joints[0, :L], L, sample.prompt)
+    arrays = {
+        "joints": joints[0, :L].astype(np.float32),
+        "features_norm": out.features_norm[0, :L].astype(np.float32),
+    }
+    if "noise" in out.info:  # the warm start's x_T, for the rows that continue from it
+        arrays["noise"] = np.asarray(out.info["noise"][0], dtype=np.float32)
+    info = {
+        "length": L,
+        "prompt": sample.prompt,
+        "sample_seed": int(sample.seed),
+        "targets": _jsonable(sample.targets),
+        "sim_score": float(res.score),
+        "sim_reason": res.reason,
+        **ws_info,
+    }
+    if text_note:
+        info["text_match_note"] = text_note
     return {
         "metrics": {
             "skating": float(skating_ratio(joints, lengths)[0]),
@@ -111,26 +150,46 @@ def bench_cell(cell) -> dict:
             "c_err": c_err,
             "success": success,
             "passed": bool(passed[0]),
+            "sim_passed": bool(res.passed),
+            "root_travel": travel,
+            "root_speed": travel / max(L - 1, 1) * FPS,
+            "text_match": text_match,
         },
         "pass_reason": _pass_reason(bool(passed[0]), res),
         "timings": {
             "generate_s": generate_s,
             "check_s": check_s,
+            "diagnostics_s": time.perf_counter() - t2,
             **{f"method_{k}_s": float(v) for k, v in out.timings.items()},
         },
-        "arrays": {
-            "joints": joints[0, :L].astype(np.float32),
-            "features_norm": out.features_norm[0, :L].astype(np.float32),
-        },
-        "info": {
-            "length": L,
-            "prompt": sample.prompt,
-            "sample_seed": int(sample.seed),
-            "targets": _jsonable(sample.targets),
-            "sim_score": float(res.score),
-            "sim_reason": res.reason,
-        },
+        "arrays": arrays,
+        "info": info,
     }
+
+
+def _warm_start_input(cell) -> tuple[np.ndarray | None, dict]:
+    """(x_T (1, F, 263), info) of the shared warm start this cell starts from, or (None, {})."""
+    key = warm_start_key(cell.config, cell.sample)
+    if key is None:
+        return None, {}
+    arrays = (getattr(cell, "inputs", None) or {}).get(key)
+    if not arrays or "noise" not in arrays:
+        raise RuntimeError(f"{cell.key} starts from the shared warm start {key}, but the runner gave no "
+                           "stored x_T for it (run the grid with mic_sim.bench.runner.run_bench)")
+    noise = np.asarray(arrays["noise"], dtype=np.float32)
+    return noise[None], {"warm_start_key": key, "warm_start_sha256": array_digest(noise)}
+
+
+def _text_match(joints: np.ndarray, length: int, prompt: str) -> tuple[float, str | None]:
+    """Cosine between the evaluator's unit embeddings of the motion and of its prompt (NaN, and why,
+    where the evaluator or its sentence encoder is not installed)."""
+    try:
+        ev = _evaluator()
+        motion = ev.embed_joints(joints[None].astype(np.float64), np.array([length]))[0]
+        text = ev.embed_text([prompt])[0]
+    except (ImportError, FileNotFoundError) as err:
+        return float("nan"), f"{type(err).__name__}: {err}"
+    return float(np.dot(motion, text)), None
 
 
 def _pass_reason(passed: bool, res) -> str:

@@ -19,7 +19,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from ..motion.skeleton import KINEMATIC_CHAIN  # noqa: E402
-from .grid import METHOD_LABELS, METRIC_LABELS, TABLE_METRICS, TASKS  # noqa: E402
+from .grid import METHOD_LABELS, METRIC_LABELS, OURS, RATE_METRICS, TABLE_METRICS, TASKS  # noqa: E402
 from .store import ResultStore  # noqa: E402
 
 ScenePlot = Callable[[object, str, dict], None]
@@ -36,7 +36,7 @@ FAILURE_COLORS = [
     "tab:blue",
     "gold",
 ]
-MIC_VARIANTS = ("mic", "mic_separate", "mic_no_regulation", "mic_no_allocation", "mic_no_coordination")
+MIC_VARIANTS = OURS  # MIC, its ablations, MIC without warm start and the warm start: never "a baseline"
 
 
 def _task_rows(tables: dict) -> dict[str, pd.DataFrame]:
@@ -48,30 +48,46 @@ def _task_rows(tables: dict) -> dict[str, pd.DataFrame]:
     return {task: g.reset_index(drop=True) for task, g in all_rows.groupby("task", sort=False)}
 
 
+def _color(method: str) -> str:
+    """MIC red, our other rows (warm start, ablations, MIC without warm start) orange, baselines blue."""
+    return "tab:red" if method == "mic" else "tab:orange" if method in OURS else "tab:blue"
+
+
 def plot_metric_bars(task: str, data: pd.DataFrame, path: Path) -> Path:
-    """One panel per metric: bars = ours, black ticks = the paper's value."""
+    """One panel per metric: bars = ours with their 95 % interval as error bars (Wilson for rates,
+    bootstrap of the mean otherwise; ``<metric>_lo`` / ``_hi`` of the table), black ticks = the paper's
+    value. Both Pass columns and the degenerate-motion diagnostics (travel, text match) are panels."""
     metrics = [m for m in TABLE_METRICS if m in data]
     fig, axes = plt.subplots(
-        1, len(metrics), figsize=(3.2 * len(metrics), 0.35 * len(data) + 1.6), sharey=True
+        1, len(metrics), figsize=(3.0 * len(metrics), 0.35 * len(data) + 1.6), sharey=True
     )
     axes = np.atleast_1d(axes)
     y = np.arange(len(data))
     labels = data["label"] if "label" in data else data["method"]
-    colors = ["tab:red" if m == "mic" else "tab:blue" for m in data["method"]]
+    colors = [_color(m) for m in data["method"]]
     for ax, m in zip(axes, metrics):
         vals = data[m].astype(float).to_numpy()
-        ax.barh(y, np.nan_to_num(vals), color=colors, alpha=0.8)
+        xerr = None
+        if f"{m}_lo" in data and f"{m}_hi" in data:
+            lo = data[f"{m}_lo"].astype(float).to_numpy()
+            hi = data[f"{m}_hi"].astype(float).to_numpy()
+            xerr = np.nan_to_num(np.stack([vals - lo, hi - vals]).clip(min=0.0))
+        ax.barh(y, np.nan_to_num(vals), color=colors, alpha=0.8, xerr=xerr,
+                error_kw={"ecolor": "0.25", "elinewidth": 0.9, "capsize": 2})
         paper_col = m + "_paper"
-        if paper_col in data:
+        if paper_col in data and data[paper_col].notna().any():
             ax.scatter(
                 data[paper_col].astype(float), y, marker="|", s=160, color="black", label="paper", zorder=3
             )
-        ax.set_title(METRIC_LABELS[m])
+        ax.set_title(METRIC_LABELS[m], fontsize=9)
+        if m in RATE_METRICS:
+            ax.set_xlim(0.0, 1.02)
         ax.grid(axis="x", alpha=0.3)
     axes[0].set_yticks(y, labels)
     axes[0].invert_yaxis()
-    axes[-1].legend(loc="lower right", fontsize=7)
-    fig.suptitle(f"{task}: ours (bars) vs paper (|)")
+    if axes[0].get_legend_handles_labels()[0]:
+        axes[0].legend(loc="lower right", fontsize=7)
+    fig.suptitle(f"{task}: ours (bars, 95 % intervals) vs paper (|)")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -119,7 +135,8 @@ def plot_pass_reasons(rows: pd.DataFrame, path: Path) -> Path:
 
 
 def best_baseline(data: pd.DataFrame) -> str | None:
-    """The strongest non-MIC row: highest pass, then lowest unsucc, then lowest C.Err."""
+    """The strongest comparison baseline (not one of our rows): highest Pass, then lowest Unsucc., then
+    lowest C.Err."""
     cand = data[~data["method"].isin(MIC_VARIANTS) & data["n"].gt(0)]
     if not len(cand):
         return None

@@ -15,13 +15,17 @@ from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
+from . import analysis, stats
+from .analysis import BOOTSTRAP_SEED, interval, sample_values
 from .grid import (
     METHOD_LABELS,
     METRIC_LABELS,
     PAPER_PROTOCOL,
     SET_METRICS,
+    TABLE_METRICS,
     BenchConfig,
     TableSpec,
     build_grid,
@@ -66,16 +70,22 @@ def aggregate(
     config: BenchConfig,
     set_metrics_fn: SetMetricsFn | None = None,
     store: ResultStore | None = None,
+    seed: int = BOOTSTRAP_SEED,
 ) -> pd.DataFrame:
-    """One row per (task, method) of ``spec``: sample means over the successful cells.
+    """One row per (task, method) of ``spec``: sample means over the successful cells, with intervals.
 
-    ``unsucc`` = 1 - mean(success) and ``pass`` = mean(passed) (Sec. 4 "Metrics"); set-level metrics
-    (FID, Diversity, R-precision) come from ``set_metrics_fn`` on the same cells.
+    ``unsucc`` = 1 - mean(success), ``pass`` = mean(sim_passed AND success), ``pass_tracked`` =
+    mean(passed) (see :func:`sample_values`); each metric ``m`` gets ``m_lo`` / ``m_hi``, its 95 %
+    Wilson interval (rates) or percentile bootstrap interval of the mean (seeded by ``seed`` and the
+    (task, method, metric)). Set-level metrics (FID, Diversity, R-precision) come from
+    ``set_metrics_fn`` on the same cells.
     """
     out = []
     for task, method in spec.rows:
         sel = rows[(rows["task"] == task) & (rows["method"] == method)] if len(rows) else rows
         ok = sel[sel["status"] == "ok"] if len(sel) else sel
+        if len(ok) and "sample" in ok:
+            ok = ok.sort_values("sample", kind="stable")
         rec = {
             "task": task,
             "method": method,
@@ -83,15 +93,11 @@ def aggregate(
             "n_error": int((sel["status"] != "ok").sum()) if len(sel) else 0,
             "n_planned": config.n_samples(task),
         }
-
-        def mean(col, ok=ok):
-            return float(ok[col].astype(float).mean()) if len(ok) and col in ok else math.nan
-
-        rec["skating"] = mean("skating")
-        rec["max_acc"] = mean("max_acc")
-        rec["c_err"] = mean("c_err")
-        rec["unsucc"] = 1.0 - mean("success")
-        rec["pass"] = mean("passed")
+        for m in TABLE_METRICS:
+            v = sample_values(ok, m)
+            finite = v[np.isfinite(v)]
+            rec[m] = float(finite.mean()) if len(finite) else math.nan
+            rec[f"{m}_lo"], rec[f"{m}_hi"] = interval(v, m, stats.stream_seed(seed, task, method, m))
         if any(m in spec.metrics for m in SET_METRICS):
             vals = {}
             if set_metrics_fn is not None and len(ok):
@@ -110,8 +116,9 @@ class Table:
     data: pd.DataFrame  # tidy: task, method, label, n..., metric, metric_paper, notes
     footnotes: list[str] = field(default_factory=list)
 
-    def display(self) -> pd.DataFrame:
-        """The printed layout: Task, Method, then each metric as ours / paper, then notes."""
+    def display(self, intervals: bool = True) -> pd.DataFrame:
+        """The printed layout: Task, Method, then each metric as ours [95 % interval] / paper (where
+        the paper prints the metric), then notes."""
         d = self.data
         cols = {
             "Task": d["task"],
@@ -119,16 +126,32 @@ class Table:
             "n": d["n"].astype(str) + "/" + d["n_planned"].astype(str),
         }
         for m in self.spec.metrics:
-            cols[f"{METRIC_LABELS[m]} ours"] = d[m].map(_fmt)
-            cols[f"{METRIC_LABELS[m]} paper"] = d[m + PAPER_SUFFIX].map(_fmt)
+            if intervals and f"{m}_lo" in d:
+                cols[f"{METRIC_LABELS[m]} ours"] = [
+                    _fmt_ci(v, lo, hi) for v, lo, hi in zip(d[m], d[f"{m}_lo"], d[f"{m}_hi"])]
+            else:
+                cols[f"{METRIC_LABELS[m]} ours"] = d[m].map(_fmt)
+            if d[m + PAPER_SUFFIX].notna().any():
+                cols[f"{METRIC_LABELS[m]} paper"] = d[m + PAPER_SUFFIX].map(_fmt)
         cols["Notes"] = d["notes"]
         return pd.DataFrame(cols)
 
 
+def _nan(x) -> bool:
+    return x is None or (isinstance(x, float) and math.isnan(x))
+
+
 def _fmt(x) -> str:
-    if x is None or (isinstance(x, float) and math.isnan(x)):
+    if _nan(x):
         return "–"
     return f"{float(x):.3f}"
+
+
+def _fmt_ci(x, lo, hi) -> str:
+    """"0.044 [0.020, 0.070]"; the value alone where there is no interval (n < 2 for a mean)."""
+    if _nan(x) or _nan(lo) or _nan(hi):
+        return _fmt(x)
+    return f"{float(x):.3f} [{float(lo):.3f}, {float(hi):.3f}]"
 
 
 def _method_meta(fn: MetaFn | None, method: str, cell_config: dict) -> dict:
@@ -178,6 +201,28 @@ def protocol_footnotes(config: BenchConfig, spec: TableSpec) -> list[str]:
         notes.append(
             f"Base seed {config.seed} (ProgMoGen protocol: 10); per-sample seeds are derived, not drawn."
         )
+    notes += definition_notes(spec)
+    return notes
+
+
+def definition_notes(spec: TableSpec) -> list[str]:
+    """What the columns mean (reports/README.md says the same): both Pass forms, the intervals, the
+    diagnostics."""
+    notes = []
+    if "pass" in spec.metrics or "pass_tracked" in spec.metrics:
+        notes.append("Pass = the simulation check passes in the task's scene AND the task succeeds on the "
+                     "generated motion (the paper's sense, comparable with its column); Pass (tracked) = the "
+                     "check passes AND the task succeeds on the simulated (tracked) motion, within the same "
+                     "5 cm tolerance (stricter).")
+    notes.append("Intervals [lo, hi]: 95 % Wilson score intervals for the rates (Unsucc., Pass, Pass "
+                 "(tracked)); 95 % percentile bootstrap intervals of the mean for the others (2,000 "
+                 f"resamples, seed {BOOTSTRAP_SEED} per task, row and metric; none for fewer than 2 "
+                 "motions). Paired comparisons with MIC on the same samples are in results.md.")
+    if "root_travel" in spec.metrics or "text_match" in spec.metrics:
+        notes.append("Degenerate-motion diagnostics (not in the paper): Travel = ground-plane path length of "
+                     "the pelvis (m, mic_sim.metrics.gait.root_travel); Text match = cosine between the "
+                     "project evaluator's embeddings of the motion and of its prompt "
+                     "(mic_sim.metrics.evaluator; compare with the unconstrained row).")
     return notes
 
 
@@ -233,7 +278,7 @@ def build_table(
     agg["notes"] = notes
     for m in spec.metrics:
         agg[m + PAPER_SUFFIX] = [
-            float(paper.loc[(t, me), m]) if (t, me) in paper.index else math.nan
+            float(paper.loc[(t, me), m]) if (t, me) in paper.index and m in paper.columns else math.nan
             for t, me in zip(agg["task"], agg["method"])
         ]
     if any(m in spec.metrics for m in SET_METRICS) and set_metrics_fn is None:
@@ -330,10 +375,15 @@ def timing_table(rows: pd.DataFrame, store: ResultStore | None = None) -> pd.Dat
     """Per-motion wall time of every method (the cell's ``generate_s`` if reported, else the whole cell),
     its split into denoiser / backward / constraints / simulation / other (means per motion; ``check_s``
     = the evaluation's own simulation check, not part of the method) and the bench's total (sum of
-    cell times, and wall time of all invocations)."""
+    cell times, and wall time of all invocations). A row that starts from the shared warm start also
+    gets ``warm_start_s`` (the mean time of the warm-start cells its cells read: computed once, shared by
+    every such row) and ``with_warm_start_s`` = per motion + warm start, what one motion costs from
+    scratch."""
     ok = rows[rows["status"] == "ok"] if len(rows) else rows
     out = []
     if len(ok):
+        gen = ok["time_generate_s"] if "time_generate_s" in ok else ok["time_cell_s"]
+        by_key = dict(zip(ok["key"], gen.fillna(ok["time_cell_s"])))
         for method, g in ok.groupby("method", sort=False):
             per = (
                 g["time_generate_s"]
@@ -357,11 +407,16 @@ def timing_table(rows: pd.DataFrame, store: ResultStore | None = None) -> pd.Dat
             rec["other_s"] = max(rec["per_motion_mean_s"] - booked, 0.0)
             rec["check_s"] = float(g["time_check_s"].mean()) if "time_check_s" in g else math.nan
             rec["cell_total_s"] = float(g["time_cell_s"].sum())
+            ws = [by_key.get(k) for k in g.get("info_warm_start_key", pd.Series(dtype=object)).dropna()]
+            ws = [v for v in ws if v is not None]
+            rec["warm_start_s"] = float(np.mean(ws)) if ws else math.nan
+            rec["with_warm_start_s"] = rec["per_motion_mean_s"] + rec["warm_start_s"] if ws else math.nan
             out.append(rec)
     df = pd.DataFrame(
         out,
         columns=["method", "label", "motions", "per_motion_mean_s", "per_motion_median_s",
-                 *[f"{p}_s" for p in SPLIT_PARTS], "other_s", "check_s", "cell_total_s"],
+                 *[f"{p}_s" for p in SPLIT_PARTS], "other_s", "check_s", "warm_start_s", "with_warm_start_s",
+                 "cell_total_s"],
     )
     if len(df):  # the paper's row order, then any other method by name
         order = {m: i for i, m in enumerate(METHOD_LABELS)}
@@ -440,11 +495,26 @@ def write_reports(
         written.update(
             _plots.write_plots(tables, rows, store, out_dir, scene_plot=scene_plot, n_samples=motion_samples)
         )
+    task_methods = task_rows(tables)
+    paired = analysis.paired_table(rows, task_methods)
+    atomic_write_bytes(out_dir / "paired.csv", paired.to_csv(index=False, float_format="%.6g").encode())
+    written["paired.csv"] = out_dir / "paired.csv"
+    walk = analysis.walking_table(rows, task_methods)
     summary = [f"# Benchmark results ({store.root.name})", ""]
     if command:
         summary += ["Produced by:", "", "```", command, "```", ""]
     summary += [table_markdown(t) for t in tables.values()]
     summary += [
+        analysis.analysis_markdown(rows, task_methods, walk=walk),
+        "## Paired comparisons: MIC against every other row",
+        "",
+        "Δ = MIC - row on the samples both have (the rows share each sample's seed, prompt, length and "
+        "targets) [paired bootstrap 95 % interval], p two-sided: exact McNemar test for Unsucc., Pass and "
+        "Pass (tracked); paired sign-flip permutation test of the mean difference (exact over all 2^n "
+        "sign assignments up to n = 16) for the means; no correction for multiple comparisons. Every "
+        "metric is in paired.csv.",
+        "",
+        analysis.paired_markdown(paired),
         (out_dir / "timing.md").read_text(),
         f"Errors: {len(errs)} cell(s), listed in errors.csv.",
         "",
@@ -452,6 +522,17 @@ def write_reports(
     atomic_write_bytes(out_dir / "results.md", "\n".join(summary).encode())
     written["results.md"] = out_dir / "results.md"
     return written
+
+
+def task_rows(tables: dict[str, Table]) -> dict[str, list[str]]:
+    """Per task, its rows over all tables in first-seen order (a row shared by tables once)."""
+    out: dict[str, list[str]] = {}
+    for t in tables.values():
+        for task, method in t.spec.rows:
+            out.setdefault(task, [])
+            if method not in out[task]:
+                out[task].append(method)
+    return out
 
 
 def tables_equal(a: dict[str, Table], b: dict[str, Table]) -> bool:

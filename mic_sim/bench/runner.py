@@ -3,10 +3,17 @@
 ``run_bench`` builds the grid of the selected tables, skips every cell already in the store, runs
 the rest on an executor and writes each row the moment it arrives (single writer: the driver), so
 an interrupted run (Ctrl-C, a killed process) loses only cells in flight and a rerun resumes.
+
+Cells that start from another cell's output (``Cell.deps``: the rows that start from the shared warm
+start) run in waves: every cell whose dependencies are stored runs first (the warm starts first within
+it), then the cells they release, each with its dependencies' stored arrays attached
+(``Cell.inputs``) just before it is submitted. A dependent of a failed cell is stored as an error row
+without running (``--retry-errors`` recomputes both).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as _dt
 import os
 import platform
@@ -17,7 +24,14 @@ from pathlib import Path
 
 from tqdm.auto import tqdm
 
-from .executors import CellFunction, Executor, as_cell_function, cell_function_name, make_executor
+from .executors import (
+    CellFunction,
+    Executor,
+    as_cell_function,
+    cell_function_name,
+    crash_row,
+    make_executor,
+)
 from .grid import BenchConfig, Cell, build_grid
 from .store import ResultStore
 
@@ -112,17 +126,34 @@ def run_bench(
         smoothing=0.05,
     )
     remaining = {c.key: c for c in todo}
+    status = {r["key"]: r.get("status") for r in store.rows()}
+
+    def attach(cell: Cell) -> Cell:
+        if not cell.deps:
+            return cell
+        return dataclasses.replace(cell, inputs={d: store.load_arrays(d) for d in cell.deps})
+
+    def record(cell: Cell, row: dict, arrays: dict) -> None:
+        nonlocal computed, errors
+        store.write(row, arrays)
+        status[cell.key] = row["status"]
+        remaining.pop(cell.key, None)
+        computed += 1
+        if row["status"] != "ok":
+            errors += 1
+            bar.set_postfix(errors=errors, refresh=False)
+        bar.update(1)
+
     try:
         while remaining:
+            wave, failed = next_wave(remaining.values(), status)
+            for cell, dep in failed:
+                record(cell, dependency_error_row(cell, dep, store.read(dep)), {})
+            if not wave:
+                continue
             try:
-                for cell, row, arrays in ex.run(fn, list(remaining.values())):
-                    store.write(row, arrays)
-                    remaining.pop(cell.key, None)
-                    computed += 1
-                    if row["status"] != "ok":
-                        errors += 1
-                        bar.set_postfix(errors=errors, refresh=False)
-                    bar.update(1)
+                for cell, row, arrays in ex.run(fn, wave, prepare=attach):
+                    record(cell, row, arrays)
             except BrokenProcessPool:
                 # A worker died (e.g. killed by the OOM killer): finished cells are stored, start a
                 # fresh pool for the rest; a cell that kills every pool is not retried forever.
@@ -157,6 +188,37 @@ def run_bench(
         keys = {c.key for c in cells}
         summary.stored = len(keys & store.done_keys())
     return summary
+
+
+def next_wave(cells, status: dict[str, str | None]) -> tuple[list[Cell], list[tuple[Cell, str]]]:
+    """(cells whose dependencies are all stored ok, warm starts first; (cell, failed dependency) pairs).
+
+    ``status``: key -> "ok" / "error" of the stored cells. A cell waits while a dependency is still
+    to be computed; one whose dependency is stored as an error, or is neither stored nor pending, fails.
+    """
+    cells = list(cells)
+    pending = {c.key for c in cells}
+    ready, failed = [], []
+    for c in cells:
+        bad = next((d for d in c.deps if d not in pending and status.get(d) != "ok"), None)
+        if bad is not None:
+            failed.append((c, bad))
+        elif not any(d in pending for d in c.deps):
+            ready.append(c)
+    if not ready and not failed and cells:
+        raise RuntimeError(f"cyclic cell dependencies among {len(cells)} cells, e.g. {cells[0].key}")
+    # cells others depend on first, so that the next wave is released as early as possible
+    needed = {d for c in cells for d in c.deps}
+    ready.sort(key=lambda c: c.key not in needed)
+    return ready, failed
+
+
+def dependency_error_row(cell: Cell, dep: str, dep_row: dict | None) -> dict:
+    """The error row of a cell whose dependency failed (it is not run)."""
+    row = crash_row(cell, "")
+    why = (dep_row or {}).get("error") or "not in the store"
+    row["error"] = f"DependencyFailed: {dep} failed ({why})"
+    return row
 
 
 def bench_wall_time(store: ResultStore) -> float:

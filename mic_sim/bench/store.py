@@ -72,6 +72,14 @@ def _jsonable(obj: Any) -> Any:
     return obj
 
 
+def array_digest(a) -> str:
+    """SHA-256 (16 hex) of an array's float32 bytes (C order): how a cell that starts from a stored
+    array (the shared warm start's x_T) records which one it read, checkable against the store."""
+    import hashlib
+
+    return hashlib.sha256(np.ascontiguousarray(np.asarray(a, dtype=np.float32)).tobytes()).hexdigest()[:16]
+
+
 class ResultStore:
     """Finished cells of one run. ``root`` is ``results/<run>``."""
 
