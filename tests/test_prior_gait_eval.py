@@ -47,7 +47,7 @@ def test_low_motion_measure():
     j[0, 20, 15, 1] = 0.4  # stand, low, stand
     j[1, 20:, 15, 1] = 0.4  # ends low
     m = low_motion_measures(j, np.array([t, t, t]))
-    assert m["stand_low_stand"] == 1 / 3
+    assert m["stand_low_stand"] == 1 / 3 and m["head_below_0.5"] == 2 / 3
     assert m["head_min_mean"] == (0.4 + 0.4 + 1.6) / 3
     # the length cuts the motion: sample 1 judged on its first 20 frames only never goes low
     m = low_motion_measures(j, np.array([t, 20, t]))

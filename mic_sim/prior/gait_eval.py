@@ -7,7 +7,8 @@ prompts with fixed seeds and returns the gait measures of ``mic_sim.metrics.gait
 * ``walk_seen``: walking captions that occur in the training data;
 * ``walk_unseen``: walking prompts that occur nowhere in it (checked by a test against our captions);
 * ``run``: running prompts (seen and unseen), for speed and flight;
-* ``low``: crawling and ducking prompts (head below 0.5 m and back above 1.5 m asked of every sample).
+* ``low``: roll and duck prompts (HSI-2's head below 0.5 m and back above 1.5 m, asked of each sample);
+* ``crawl``: crawling prompts (the head should stay low).
 
 ``python -m mic_sim.prior.gait_eval --prior CKPT [--steps 10 50]`` prints the table; the trainer calls
 :func:`gait_eval` every ``eval_every`` steps to write the curve of these measures against steps.
@@ -40,22 +41,27 @@ GAIT_PROMPTS: dict[str, tuple[str, ...]] = {
     ),
     "run": ("a person runs forward.", "someone jogs straight ahead.", "a man sprints ahead."),
     "low": (
-        "a person crawls forward on hands and knees.",
+        "a person rolls forward on the floor and stands up.",
         "a person ducks down low and stands back up.",
+        "somebody drops to the floor, rolls over and gets back up.",
     ),
+    "crawl": ("a person crawls forward on hands and knees.", "a man crawls along the ground."),
 }
+LOW_GROUPS = ("low", "crawl")
 HEAD = 15
 
 
 def low_motion_measures(joints: np.ndarray, lengths: np.ndarray) -> dict[str, float]:
     """Share of samples whose head goes below 0.5 m at some frame while it is above 1.5 m at both
-    the first and the last frame (HSI-2's stand -> low -> stand); plus the mean lowest head height."""
+    the first and the last frame (HSI-2's stand -> low -> stand), the share that goes below 0.5 m at
+    all, and the mean lowest head height."""
     ok, low = [], []
     for k in range(len(joints)):
         h = joints[k, : lengths[k], HEAD, 1]
         low.append(float(h.min()))
         ok.append(bool(h.min() < 0.5 and h[0] > 1.5 and h[-1] > 1.5))
-    return {"stand_low_stand": float(np.mean(ok)), "head_min_mean": float(np.mean(low))}
+    return {"stand_low_stand": float(np.mean(ok)), "head_below_0.5": float(np.mean(np.array(low) < 0.5)),
+            "head_min_mean": float(np.mean(low))}
 
 
 def gait_eval(
@@ -90,7 +96,7 @@ def gait_eval(
             j = np.concatenate(joints).astype(np.float64)
             lens = np.full(len(j), length)
             g = gait_summary(j, lens)
-            if name == "low":
+            if name in LOW_GROUPS:
                 g.update(low_motion_measures(j, lens))
             res[name] = {k: round(float(v), 4) for k, v in g.items()}
         res["wall_s"] = round(time.perf_counter() - t0, 2)
@@ -101,7 +107,7 @@ def gait_eval(
 def format_table(result: dict) -> str:
     """A markdown table (one row per DDIM setting and group) of :func:`gait_eval`'s result."""
     cols = ("planted_share", "stance_slide", "skating_ratio", "bone_dev_p95", "root_stance_ratio",
-            "toe_lift_p95", "root_speed", "stand_low_stand")
+            "toe_lift_p95", "root_speed", "stand_low_stand", "head_below_0.5")
     lines = ["| steps | group | " + " | ".join(cols) + " |", "|---|---|" + "---|" * len(cols)]
     for sk, res in result.items():
         for group, m in res.items():
