@@ -1,11 +1,41 @@
-"""`mic-sim bench`'s protocol settings on the command line."""
+"""`mic-sim bench` as a tool (issue #19): where each run's reports go, the protocol settings on the
+command line, and workers that stop when the bench's parent process is killed."""
 
 from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import pytest
 
 from mic_sim.bench import bench_cli
 from mic_sim.bench.grid import BenchConfig
+
+TESTS = Path(__file__).resolve().parent
+
+
+def _run(argv: list[str]) -> int:
+    return bench_cli.main(argv)
+
+
+def test_quick_writes_its_own_folder_not_over_the_full_reports(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    common = ["--hooks", "test_bench_fakes", "--tables", "table4", "--results", str(tmp_path / "res"),
+              "--no-plots"]
+    assert _run(["run", *common, "--quick", "--executor", "serial", "--no-progress"]) == 0
+    assert (tmp_path / "reports" / "quick" / "table4.md").exists()
+    assert not (tmp_path / "reports" / "table4.md").exists()
+    # `bench report` of the quick run goes there too; --out always wins
+    (tmp_path / "reports" / "quick" / "table4.md").unlink()
+    assert _run(["report", *common, "--quick"]) == 0
+    assert (tmp_path / "reports" / "quick" / "table4.md").exists()
+    assert _run(["report", *common, "--quick", "--out", str(tmp_path / "elsewhere")]) == 0
+    assert (tmp_path / "elsewhere" / "table4.md").exists()
+    assert not (tmp_path / "reports" / "table4.md").exists()
 
 
 def _args(argv):
@@ -36,3 +66,51 @@ def test_protocol_settings_from_flags_and_config_json(tmp_path):
     assert target.n_steps() == 50 and target.n_samples("HSI-3") == 16
     assert target.simulation_schedule() == {"window": [0.0, 1.0], "stride": 1}
     assert bench_cli._config_from_args(_args([])).protocol == "cpu"
+
+
+def _alive(pid: int) -> bool:
+    """Running (a zombie, dead but not yet reaped by its new parent, counts as stopped)."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+    except OSError:  # no /proc: ask the kernel
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return False
+        return True
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="kill -9 of a parent is a POSIX test")
+@pytest.mark.parametrize("pdeathsig", [True, False], ids=["prctl", "poll"])
+def test_workers_stop_when_the_parent_is_killed(tmp_path, pdeathsig):
+    pids = tmp_path / "pids"
+    pids.mkdir()
+    cmd = [sys.executable, "-m", "mic_sim.bench.bench_cli", "run", "--hooks", "test_bench_fakes",
+           "--tables", "table4", "--samples", "20", "--protocol", "paper", "--results", str(tmp_path / "res"),
+           "--workers", "2", "--no-progress", "--no-report"]
+    env = dict(os.environ, MIC_SIM_FAKE_SLEEP="30", MIC_SIM_FAKE_PIDS=str(pids),
+               PYTHONPATH=os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")]))
+    if not pdeathsig:
+        env["MIC_SIM_NO_PDEATHSIG"] = "1"  # the portable fallback: workers poll their parent pid
+    proc = subprocess.Popen(cmd, env=env, start_new_session=True, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and len(list(pids.glob("*.pid"))) < 2:
+            time.sleep(0.05)
+        workers = [int(p.stem) for p in pids.glob("*.pid")]
+        assert len(workers) == 2 and all(_alive(w) for w in workers), "workers did not start"
+        os.kill(proc.pid, signal.SIGKILL)  # the parent alone, as `kill -9 PID` does
+        proc.wait()
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and any(_alive(w) for w in workers):
+            time.sleep(0.05)
+        assert not any(_alive(w) for w in workers), "orphaned workers kept computing"
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)  # whatever this test started and is still there
+        except ProcessLookupError:
+            pass

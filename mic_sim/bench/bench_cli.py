@@ -119,8 +119,11 @@ def _config_from_args(args) -> BenchConfig:
 
 
 def reports_dir(args, quick: bool = False) -> str:
-    """Where tables and figures go (--out)."""
-    return args.reports
+    """Where tables and figures go: --out, else reports/quick for a --quick run (never over the
+    committed full-run reports), else reports."""
+    if args.reports:
+        return args.reports
+    return str(Path("reports") / "quick") if quick or getattr(args, "quick", False) else "reports"
 
 
 def _store(args) -> ResultStore:
@@ -145,8 +148,8 @@ def _add_common(p: argparse.ArgumentParser) -> None:
         "--reports",
         "--out",
         dest="reports",
-        default="reports",
-        help="where tables and figures go (default: reports)",
+        default=None,
+        help="where tables and figures go (default: reports; reports/quick with --quick)",
     )
     p.add_argument("--no-plots", action="store_true", help="tables only")
 

@@ -104,10 +104,54 @@ def limit_threads(n: int = 1) -> None:
         torch.set_num_threads(n)
 
 
-def _worker_init(threads: int) -> None:
+# How often a worker checks that the process that started it is still alive (seconds).
+PARENT_POLL_S = 1.0
+# Set to 1 to skip prctl(PR_SET_PDEATHSIG) and rely on the portable poll alone (tests use it).
+NO_PDEATHSIG_ENV = "MIC_SIM_NO_PDEATHSIG"
+
+
+def _set_pdeathsig() -> bool:
+    """Linux: ask the kernel to SIGKILL this process when its parent dies (prctl PR_SET_PDEATHSIG).
+
+    The kernel ties it to the parent *thread* that created the worker; the pool's workers are created by
+    the thread that submits cells (the runner's), so the poll in :func:`watch_parent` stays as the
+    fallback everywhere (and the only mechanism off Linux)."""
+    if not sys.platform.startswith("linux") or os.environ.get(NO_PDEATHSIG_ENV) == "1":
+        return False
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        return libc.prctl(1, int(signal.SIGKILL), 0, 0, 0) == 0  # PR_SET_PDEATHSIG = 1
+    except (OSError, AttributeError):
+        return False
+
+
+def watch_parent(parent_pid: int, poll_s: float = PARENT_POLL_S) -> None:
+    """Exit this process as soon as ``parent_pid`` is no longer its parent (the parent died, e.g. by
+    kill -9, and the worker was re-parented): a worker must not compute on as an orphan. A daemon thread
+    polls ``os.getppid()``; on Linux ``prctl(PR_SET_PDEATHSIG, SIGKILL)`` also kills it at once."""
+    import threading
+
+    _set_pdeathsig()
+    if os.getppid() != parent_pid:  # the parent died before the worker got here
+        os._exit(1)
+
+    def poll():
+        while True:
+            time.sleep(poll_s)
+            if os.getppid() != parent_pid:
+                os._exit(1)  # no cleanup: the driver that would store our result is gone
+
+    threading.Thread(target=poll, name="mic-sim-parent-watch", daemon=True).start()
+
+
+def _worker_init(threads: int, parent_pid: int | None = None) -> None:
     # Ctrl-C goes to the whole process group; the parent handles it and stops the workers, so a
     # worker must not die mid-cell with a KeyboardInterrupt traceback.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if parent_pid is not None:
+        watch_parent(parent_pid)
     limit_threads(threads)
 
 
@@ -233,7 +277,7 @@ class ProcessExecutor(Executor):
                 max_workers=workers or self.workers,
                 mp_context=mp.get_context("spawn"),
                 initializer=_worker_init,
-                initargs=(self.threads,),
+                initargs=(self.threads, os.getpid()),
             )
         return self._pool
 
