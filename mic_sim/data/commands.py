@@ -23,6 +23,20 @@ def _prepare(args: argparse.Namespace) -> int:
     return 0
 
 
+def _export_humanml3d(args: argparse.Namespace) -> int:
+    from ..errors import UserError, existing_dir
+    from .humanml3d import export_dataset
+
+    existing_dir(args.data, "dataset folder")
+    if Path(args.out).is_file():
+        raise UserError(f"--out {args.out}: is a file, expected a folder")
+    if args.limit is not None and args.limit < 1:
+        raise UserError(f"--limit {args.limit}: needs at least 1 clip per split")
+    out = export_dataset(args.data, args.out, limit=args.limit)
+    print(f"wrote a HumanML3D-layout folder at {out}")
+    return 0
+
+
 def register(subparsers) -> None:
     data = subparsers.add_parser("data", help="prepare the motion dataset from the mocap archives")
     sub = data.add_subparsers(dest="data_command", metavar="SUBCOMMAND")
@@ -38,4 +52,10 @@ def register(subparsers) -> None:
     p.add_argument("--no-mirror", action="store_true", help="do not add left-right mirrored copies")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_prepare)
+    p = sub.add_parser("export-humanml3d",
+                       help="write a prepared dataset in HumanML3D's folder layout")
+    p.add_argument("--data", required=True, help="DATA_DIR from `mic-sim data prepare`")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--limit", type=int, default=None, help="at most K clips per split")
+    p.set_defaults(func=_export_humanml3d)
     data.set_defaults(func=lambda a: (data.print_help(), 2)[1])

@@ -1,4 +1,6 @@
-"""``MotionDataset(DATA_DIR, split)``: the clips of one split of a ``mic-sim data prepare`` folder."""
+"""``MotionDataset(DATA_DIR, split)``: the clips of one split of a ``mic-sim data prepare`` folder, or of
+a HumanML3D folder (``new_joint_vecs/``, ``texts/``, ``Mean.npy`` / ``Std.npy``, split files; see
+``mic_sim.data.humanml3d``)."""
 
 from __future__ import annotations
 
@@ -21,6 +23,8 @@ class Clip:
     source: str
     take: str
     mirrored: bool
+    # HumanML3D's "word/POS" tokens per caption (the T2M evaluator reads them); None for our own data
+    tokens: list[list[str]] | None = None
 
     @property
     def length(self) -> int:
@@ -29,9 +33,16 @@ class Clip:
 
 
 class MotionDataset:
-    """Clips of one split; ``features`` / ``feat_offsets`` / ``lengths`` give all features at once."""
+    """Clips of one split; ``features`` / ``feat_offsets`` / ``lengths`` give all features at once.
 
-    def __init__(self, data_dir: str | os.PathLike | None = None, split: str = "train"):
+    ``layout`` is ``"mic-sim"`` (``DATA_DIR/<split>.npz``) or ``"humanml3d"``. A HumanML3D clip's joints
+    have as many frames as its features (HumanML3D's new_joints), ours one more; ``tokens`` holds the
+    HumanML3D tokens per clip (None for our layout). ``min_frames`` / ``max_frames`` (HumanML3D only)
+    are MDM's loader filter: 40 <= frames < 200.
+    """
+
+    def __init__(self, data_dir: str | os.PathLike | None = None, split: str = "train",
+                 min_frames: int = 40, max_frames: int = 200, progress: bool = False):
         if data_dir is None:
             data_dir = os.environ.get("MIC_SIM_DATA")
             if not data_dir:
@@ -41,8 +52,16 @@ class MotionDataset:
         self.data_dir = Path(data_dir)
         self.split = split
         path = self.data_dir / f"{split}.npz"
+        self.tokens: list[list[list[str]]] | None = None
+        self.layout = "mic-sim"
         if not path.is_file():
-            raise FileNotFoundError(f"MotionDataset: {path} not found (run `mic-sim data prepare`)")
+            from .humanml3d import is_humanml3d_dir
+
+            if is_humanml3d_dir(self.data_dir):
+                self._load_humanml3d(min_frames, max_frames, progress)
+                return
+            raise FileNotFoundError(f"MotionDataset: {path} not found (run `mic-sim data prepare`, or "
+                                    "pass a HumanML3D folder: new_joint_vecs/, texts/, <split>.txt)")
         with np.load(path) as z:
             self.joints = z["joints"]  # (sum_T, 22, 3)
             self.features = z["features"]  # (sum_F, 263)
@@ -68,6 +87,28 @@ class MotionDataset:
         self.captions = [caps[i] for i in self.ids]
         self._index = {cid: k for k, cid in enumerate(self.ids)}
 
+    def _load_humanml3d(self, min_frames: int, max_frames: int, progress: bool) -> None:
+        from .humanml3d import SOURCE, read_split
+
+        entries, self.summary = read_split(self.data_dir, self.split, min_frames, max_frames, progress)
+        self.layout = "humanml3d"
+        lf = np.array([len(e.features) for e in entries], dtype=np.int64)
+        lj = np.array([len(e.joints) for e in entries], dtype=np.int64)
+        self.feat_offsets = np.concatenate([[0], np.cumsum(lf)]).astype(np.int64)
+        self.offsets = np.concatenate([[0], np.cumsum(lj)]).astype(np.int64)
+        self.features = (np.concatenate([e.features for e in entries]) if entries
+                         else np.zeros((0, 263), np.float32))
+        self.joints = (np.concatenate([e.joints for e in entries]) if entries
+                       else np.zeros((0, 22, 3), np.float32))
+        self.ids = [e.id for e in entries]
+        self.mirrored = np.array([e.mirrored for e in entries], dtype=bool)
+        self.sources = [SOURCE] * len(entries)
+        self.takes = [e.take for e in entries]
+        self.captions = [list(e.captions) for e in entries]
+        self.tokens = [list(e.tokens) for e in entries]
+        self.lengths = lf
+        self._index = {cid: k for k, cid in enumerate(self.ids)}
+
     def __len__(self) -> int:
         return len(self.ids)
 
@@ -80,7 +121,7 @@ class MotionDataset:
         j = self.joints[self.offsets[k]: self.offsets[k + 1]]
         f = self.features[self.feat_offsets[k]: self.feat_offsets[k + 1]]
         return Clip(self.ids[k], j, f, self.captions[k], self.sources[k], self.takes[k],
-                    bool(self.mirrored[k]))
+                    bool(self.mirrored[k]), None if self.tokens is None else self.tokens[k])
 
     def __iter__(self):
         for k in range(len(self)):

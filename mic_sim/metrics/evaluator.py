@@ -253,8 +253,10 @@ def train_evaluator(data_dir, out=None, epochs: int = 60, batch_size: int = 64, 
     t_start = time.time()
     rng = np.random.default_rng(seed)
     train, val = MotionDataset(data_dir, "train"), MotionDataset(data_dir, "val")
-    with np.load(Path(data_dir) / "stats.npz") as z:
-        mean, std = np.asarray(z["mean"], np.float32), np.asarray(z["std"], np.float32)
+    from ..motion.stats import FeatureStats
+
+    stats = FeatureStats.load(Path(data_dir) / "stats.npz")  # a HumanML3D folder: its Mean.npy / Std.npy
+    mean, std = np.asarray(stats.mean, np.float32), np.asarray(stats.std, np.float32)
     if mean.shape != (263,) or std.shape != (263,) or (std <= 0).any():
         raise ValueError(f"{data_dir}/stats.npz: mean/std must be positive (263,) vectors")
     enc = sentence_encoder if sentence_encoder is not None else SentenceEncoder()

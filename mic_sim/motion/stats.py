@@ -71,7 +71,16 @@ class FeatureStats:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> FeatureStats:
-        """Read a .npz with ``mean`` and ``std`` (e.g. DATA_DIR/stats.npz)."""
+        """Read a .npz with ``mean`` and ``std`` (e.g. DATA_DIR/stats.npz).
+
+        A HumanML3D folder has no stats.npz: for ``ROOT/stats.npz`` that does not exist (or for ``ROOT``
+        itself) where ROOT holds ``Mean.npy`` and ``Std.npy``, those are read instead, so code that
+        loads ``DATA_DIR / "stats.npz"`` takes a HumanML3D folder unchanged."""
+        from mic_sim.data.humanml3d import load_humanml3d_stats, stats_path_fallback
+
+        root = stats_path_fallback(path)
+        if root is not None:
+            return load_humanml3d_stats(root)
         with np.load(path) as z:
             missing = {"mean", "std"} - set(z.files)
             if missing:
