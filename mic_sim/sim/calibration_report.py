@@ -82,7 +82,8 @@ def run_calibration(data_dir, out_dir: Path, n_train: int = 300, n_test: int = 2
     val["airborne_real"] = validate_airborne(data_dir, cal)
     t2 = time.time()
     extra = {
-        "data": str(data_dir), "seed": seed, "n_train": len(train), "n_test": len(test),
+        # the folder's name only: the shipped file must not carry a machine's path
+        "data": Path(data_dir).resolve().name, "seed": seed, "n_train": len(train), "n_test": len(test),
         "percentile": q, "margin": margin,
         "train_percentiles": {name: {p: float(np.nanpercentile(train_stats[name], p))
                                      for p in (50, 90, 95, 99)} for name, _, _ in TERMS},
@@ -157,10 +158,14 @@ def _plot(stats: dict, cal, val: dict, path: Path) -> None:
 
 def _markdown(path: Path, cal, val: dict, extra: dict, t_cal: float, t_val: float) -> None:
     lines = ["# Simulation check calibration", "",
-             f"Data: `{extra['data']}`; {extra['n_train']} TRAIN clips for the thresholds, "
-             f"{extra['n_test']} held-out TEST clips for validation (seed {extra['seed']}). "
+             f"Data: a dataset folder named `{extra['data']}`; {extra['n_train']} TRAIN clips for the "
+             f"thresholds, {extra['n_test']} held-out TEST clips for validation (seed {extra['seed']}). "
              f"Thresholds = max(floor, {extra['margin']} x p{extra['percentile']:g} of the natural train "
-             f"statistic). Calibration {t_cal:.0f} s, validation {t_val:.0f} s.", "",
+             f"statistic; floors: {', '.join(f'{n} {fl:g}' for n, _, fl in TERMS)}). A body is airborne "
+             f"when its lowest point is {cal.airborne_height * 100:.0f} cm above the floor and nothing of "
+             "the scene holds it (not calibrated); flight is then its centre of mass's RMS distance (m) "
+             "from free fall. "
+             f"Calibration {t_cal:.0f} s, validation {t_val:.0f} s.", "",
              "| term | threshold | train p50 | p90 | p95 | p99 |", "|---|---|---|---|---|---|"]
     for name, fld, _ in TERMS:
         p = extra["train_percentiles"][name]
