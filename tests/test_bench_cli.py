@@ -83,27 +83,16 @@ def _alive(pid: int) -> bool:
         return True
 
 
-@pytest.mark.skipif(sys.platform == "win32", reason="kill -9 of a parent is a POSIX test")
-@pytest.mark.parametrize("pdeathsig", [True, False], ids=["prctl", "poll"])
-def test_workers_stop_when_the_parent_is_killed(tmp_path, pdeathsig):
-    pids = tmp_path / "pids"
-    pids.mkdir()
-    cmd = [sys.executable, "-m", "mic_sim.bench.bench_cli", "run", "--hooks", "test_bench_fakes",
-           "--tables", "table4", "--samples", "20", "--protocol", "paper", "--results", str(tmp_path / "res"),
-           "--workers", "2", "--no-progress", "--no-report"]
-    env = dict(os.environ, MIC_SIM_FAKE_SLEEP="30", MIC_SIM_FAKE_PIDS=str(pids),
-               PYTHONPATH=os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")]))
-    if not pdeathsig:
-        env["MIC_SIM_NO_PDEATHSIG"] = "1"  # the portable fallback: workers poll their parent pid
-    proc = subprocess.Popen(cmd, env=env, start_new_session=True, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
+def _kill_parent_and_wait(proc, pids_dir: Path, n: int) -> None:
+    """Wait for ``n`` worker pid files, SIGKILL ``proc`` alone (as `kill -9 PID` does) and require every
+    worker to be gone within 10 s; whatever the test started is killed at the end."""
     try:
         deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and len(list(pids.glob("*.pid"))) < 2:
+        while time.monotonic() < deadline and len(list(pids_dir.glob("*.pid"))) < n:
             time.sleep(0.05)
-        workers = [int(p.stem) for p in pids.glob("*.pid")]
-        assert len(workers) == 2 and all(_alive(w) for w in workers), "workers did not start"
-        os.kill(proc.pid, signal.SIGKILL)  # the parent alone, as `kill -9 PID` does
+        workers = [int(p.stem) for p in pids_dir.glob("*.pid")]
+        assert len(workers) == n and all(_alive(w) for w in workers), "workers did not start"
+        os.kill(proc.pid, signal.SIGKILL)
         proc.wait()
         deadline = time.monotonic() + 10
         while time.monotonic() < deadline and any(_alive(w) for w in workers):
@@ -111,6 +100,48 @@ def test_workers_stop_when_the_parent_is_killed(tmp_path, pdeathsig):
         assert not any(_alive(w) for w in workers), "orphaned workers kept computing"
     finally:
         try:
-            os.killpg(proc.pid, signal.SIGKILL)  # whatever this test started and is still there
+            os.killpg(proc.pid, signal.SIGKILL)  # the test's own session: whatever is still there
         except ProcessLookupError:
             pass
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="kill -9 of a parent is a POSIX test")
+def test_bench_workers_stop_when_the_bench_is_killed(tmp_path):
+    """End to end: `mic-sim bench run` with two pool workers mid-cell; kill -9 the bench alone."""
+    pids = tmp_path / "pids"
+    pids.mkdir()
+    cmd = [sys.executable, "-m", "mic_sim.bench.bench_cli", "run", "--hooks", "test_bench_fakes",
+           "--tables", "table4", "--samples", "20", "--protocol", "paper", "--results", str(tmp_path / "res"),
+           "--workers", "2", "--no-progress", "--no-report"]
+    env = dict(os.environ, MIC_SIM_FAKE_SLEEP="30", MIC_SIM_FAKE_PIDS=str(pids),
+               PYTHONPATH=os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")]))
+    proc = subprocess.Popen(cmd, env=env, start_new_session=True, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    _kill_parent_and_wait(proc, pids, 2)
+
+
+ORPHAN = """
+import multiprocessing as mp, os, sys, time
+from mic_sim.bench.executors import _worker_init
+
+def child(parent, out):
+    _worker_init(1, parent)  # what every pool worker runs first
+    open(os.path.join(out, f"{os.getpid()}.pid"), "w").close()
+    time.sleep(60)
+
+if __name__ == "__main__":
+    mp.get_context("spawn").Process(target=child, args=(os.getpid(), sys.argv[1])).start()
+    time.sleep(60)
+"""
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="kill -9 of a parent is a POSIX test")
+def test_the_portable_fallback_alone_stops_an_orphan(tmp_path):
+    """Without prctl (other platforms), the worker's thread that polls its parent pid ends it."""
+    script, pids = tmp_path / "orphan.py", tmp_path / "pids"
+    script.write_text(ORPHAN)
+    pids.mkdir()
+    env = dict(os.environ, MIC_SIM_NO_PDEATHSIG="1")
+    proc = subprocess.Popen([sys.executable, str(script), str(pids)], env=env, start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    _kill_parent_and_wait(proc, pids, 1)

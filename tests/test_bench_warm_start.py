@@ -55,6 +55,10 @@ def test_the_warm_start_budget_is_dnos_row():
     c = BenchConfig(protocol="cpu", method_configs={WARM_START: {"iters": 50}})
     assert c.method_config(WARM_START)["iters"] == 50
     assert any("differs from DNO's row's: iters 50 (DNO: 100)" in n for n in c.protocol_notes())
+    # on a longer chain than DNO's own 10 steps, the note says an iteration costs more
+    assert not any("its own 10-step chain" in n for n in a.protocol_notes())
+    assert any("its own 10-step chain, the warm start through the rows' 50-step chain" in n
+               for n in BenchConfig(protocol="cpu_target").protocol_notes())
 
 
 def test_a_row_can_start_from_noise_instead():

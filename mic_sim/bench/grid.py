@@ -88,6 +88,7 @@ OURS = (*MIC_ROWS, WARM_START)  # everything that is not a comparison baseline
 # The warm start's budget is DNO's row's (so that "MIC vs DNO" reads as "DNO plus MIC's step-wise
 # control vs DNO"): these settings are copied from the run's DNO configuration.
 WARM_START_FROM_DNO = ("iters", "lr", "warmup", "decorrelate_scale", "normalize_grad", "guidance")
+DNO_ODE_STEPS = 10  # DNOParams.ode_steps: DNO's own differentiable chain (BENCHMARK-REFERENCE Sec. 5)
 # Rows that query the simulation criterion on candidates, and so follow the protocol's query schedule.
 SIMULATION_SCHEDULED = (*MIC_ROWS, "baseline_b", "baseline_c", "baseline_d")
 # Every row that starts from the shared warm start samples with the deterministic chain the warm start
@@ -442,6 +443,10 @@ class BenchConfig:
                       if not differ else "Its budget differs from DNO's row's: " + ", ".join(
                           f"{k} {a} (DNO: {'default' if b is None else b})" for k, (a, b) in differ.items())
                       + ".")
+            dno_chain = int(dno.get("ode_steps", DNO_ODE_STEPS))
+            if dno_chain != self.n_steps():
+                budget += (f" DNO's row differentiates through its own {dno_chain}-step chain, the warm "
+                           f"start through the rows' {self.n_steps()}-step chain (an iteration costs more).")
             notes.append(
                 "One warm start per task sample, computed once (the 'Warm start only' row) and shared by "
                 f"{', '.join(started)}; every row that starts from it samples with DDIM eta = 0, the "
