@@ -81,9 +81,10 @@ def _add_task_generation(subparsers) -> None:
                 gen.error("one of --prompt or --task is required")
             return plain(args)
         from .bench.generate import generate_for_task, print_summary
+        from .prior.official import prior_spec_from_args
 
         summary = generate_for_task(args.task, args.method, args.n, args.out, seed=args.seed,
-                                    prior_path=args.prior, simulate=not args.no_sim,
+                                    prior_path=prior_spec_from_args(args), simulate=not args.no_sim,
                                     plot=not args.no_plot)
         print_summary(summary)
         return 0

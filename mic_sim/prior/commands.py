@@ -101,10 +101,27 @@ def register(subparsers) -> None:
     g.add_argument("--eta", type=float, default=0.0)
     g.add_argument("--guidance", type=float, default=2.5)
     g.add_argument("--seed", type=int, default=0)
-    g.add_argument("--prior", default=None, help="checkpoint (default: $MIC_SIM_PRIOR or the shipped one)")
+    g.add_argument("--prior", default=None, help="checkpoint, or official:CKPT for an official MDM "
+                   "checkpoint (default: $MIC_SIM_PRIOR or the shipped one)")
+    _add_official_flags(g)
     g.add_argument("--threads", type=int, default=2)
     g.add_argument("--no-plot", action="store_true")
     g.set_defaults(func=_generate)
+
+    from .evaluate import add_arguments, run
+
+    e = sub.add_parser("evaluate", help="evaluate a prior on a dataset's test split")
+    add_arguments(e)
+    e.set_defaults(func=run)
+
+
+def _add_official_flags(p) -> None:
+    """--stats / --clip: the rest of the official stack for ``--prior official:CKPT``."""
+    p.add_argument("--stats", default=None,
+                   help="with --prior official:CKPT: HumanML3D folder whose Mean.npy / Std.npy MDM uses")
+    p.add_argument("--clip", default=None,
+                   help="with --prior official:CKPT: CLIP ViT-B/32 weights (OpenAI's ViT-B-32.pt or a "
+                        "Hugging Face folder; default: the checkpoint's own, $MIC_SIM_CLIP or the caches)")
 
 
 def _train(args: argparse.Namespace) -> int:
@@ -258,6 +275,7 @@ def _speed(args: argparse.Namespace) -> int:
 
 def _generate(args: argparse.Namespace) -> int:
     from .generate import generate
+    from .official import prior_spec_from_args
 
     generate(
         args.prompt,
@@ -268,7 +286,7 @@ def _generate(args: argparse.Namespace) -> int:
         eta=args.eta,
         guidance=args.guidance,
         seed=args.seed,
-        prior_path=args.prior,
+        prior_path=prior_spec_from_args(args),
         threads=args.threads,
         plot=not args.no_plot,
     )

@@ -1,6 +1,7 @@
 """Evaluate a trained prior on the held-out test split.
 
-``python -m mic_sim.prior.evaluate --data DATA_DIR [--prior CKPT] --out DIR``
+``mic-sim prior evaluate --data DATA_DIR [--prior CKPT] --out DIR`` (or ``python -m mic_sim.prior.evaluate``);
+``--prior official:CKPT --data HML_DIR`` evaluates the official MDM on HumanML3D's test split.
 
 * unconstrained samples for ``--n`` test captions (DDIM ``--steps``, CFG 2.5) at the clips' lengths:
   foot-skating ratio and max acceleration (BENCHMARK-REFERENCE §3.1-3.2, via ``mic_sim.metrics``)
@@ -246,10 +247,15 @@ def markdown(res: dict, prior_info: dict | None = None) -> str:
     return "\n".join(lines) + "\n"
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m mic_sim.prior.evaluate", description=__doc__.splitlines()[0])
-    ap.add_argument("--data", required=True)
-    ap.add_argument("--prior", default=None)
+def add_arguments(ap: argparse.ArgumentParser) -> None:
+    """The options of ``mic-sim prior evaluate`` / ``python -m mic_sim.prior.evaluate``."""
+    ap.add_argument("--data", required=True, help="dataset folder (ours or a HumanML3D folder)")
+    ap.add_argument("--prior", default=None,
+                    help="checkpoint or official:CKPT (default: $MIC_SIM_PRIOR or the shipped one)")
+    ap.add_argument("--stats", default=None,
+                    help="with --prior official:CKPT: HumanML3D folder with Mean.npy / Std.npy "
+                         "(default: --data when it is one)")
+    ap.add_argument("--clip", default=None, help="with --prior official:CKPT: CLIP ViT-B/32 weights")
     ap.add_argument("--out", default=None)
     ap.add_argument("--n", type=int, default=64)
     ap.add_argument("--steps", type=int, default=50)
@@ -257,10 +263,27 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--no-speed", action="store_true")
     ap.add_argument("--no-sim", action="store_true", help="skip the simulation check")
-    args = ap.parse_args(argv)
+
+
+def prior_for(args):
+    """The prior ``--prior`` / ``--stats`` / ``--clip`` name; an official checkpoint's stats default to
+    ``--data`` when that is a HumanML3D folder."""
+    from .official import OFFICIAL_PREFIX, parse_prior_spec, prior_spec_from_args
+
+    spec = prior_spec_from_args(args)
+    if spec and spec.startswith(OFFICIAL_PREFIX) and "stats" not in parse_prior_spec(spec)[1]:
+        from mic_sim.data.humanml3d import is_humanml3d_dir
+
+        if is_humanml3d_dir(args.data):
+            args.stats = args.data
+            spec = prior_spec_from_args(args)
+    return load_prior(spec)
+
+
+def run(args) -> int:
     torch.set_num_threads(args.threads)
     res = evaluate(
-        load_prior(args.prior),
+        prior_for(args),
         args.data,
         args.n,
         args.steps,
@@ -271,6 +294,12 @@ def main(argv=None) -> int:
     )
     print(json.dumps(res, indent=2))
     return 0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m mic_sim.prior.evaluate", description=__doc__.splitlines()[0])
+    add_arguments(ap)
+    return run(ap.parse_args(argv))
 
 
 if __name__ == "__main__":

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import re
 from collections.abc import Sequence
@@ -9,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 import torch
+
+from mic_sim.errors import UserError
 
 from .denoiser import Denoiser, DenoiserConfig, build_denoiser, cfg_x0
 from .diffusion import GaussianDiffusion
@@ -263,22 +266,119 @@ class MotionPrior:
 def load_prior(
     path: str | os.PathLike | None = None, device="cpu", text_encoder: TextEncoder | None = None
 ) -> MotionPrior:
-    """Load a prior (default: ``$MIC_SIM_PRIOR`` or the shipped checkpoint)."""
+    """Load a prior (default: ``$MIC_SIM_PRIOR`` or the shipped checkpoint).
+
+    ``official:CKPT,stats=HML_DIR,...`` names the official MDM stack (``mic_sim.prior.official``)."""
+    spec = path if path is not None else os.environ.get("MIC_SIM_PRIOR")
+    if spec is not None and os.fspath(spec).startswith("official:"):
+        from .official import resolve_prior
+
+        return resolve_prior(os.fspath(spec), device=device, text_encoder=text_encoder)
     return MotionPrior.load(path if path is not None else default_checkpoint_path(), device, text_encoder)
 
 
 # -- the official MDM checkpoint ------------------------------------------------------------------
 _OFFICIAL_LAYER = re.compile(r"seqTransEncoder\.layers\.(\d+)\.")
+# MDM's get_model_args passes num_heads=4 to every model it builds; its parsers have no heads option, so
+# args.json never holds one (spec §2.1 / §2.5). A fork that changed it may write "heads" / "num_heads".
+MDM_HEADS = 4
+
+
+def read_official_args(checkpoint_path) -> dict | None:
+    """``args.json`` beside an MDM checkpoint (MDM's train_mdm.py writes it to the save dir), or None."""
+    if checkpoint_path is None:
+        return None
+    p = Path(checkpoint_path).parent / "args.json"
+    if not p.is_file():
+        return None
+    try:
+        args = json.loads(p.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as err:
+        raise UserError(f"{p}: not readable as JSON ({err})") from None
+    if not isinstance(args, dict):
+        raise UserError(f"{p}: expected a JSON object of MDM's arguments")
+    return args
+
+
+def _check_official_args(args: dict, d: int, layers: int, nfeats: int) -> None:
+    """What args.json says must be what the state dict is and what our Denoiser can be."""
+    if args.get("arch", "trans_enc") != "trans_enc":
+        raise UserError(f"args.json: arch {args['arch']!r}; only MDM's 'trans_enc' maps onto our Denoiser")
+    if args.get("text_encoder_type", "clip") != "clip":
+        raise UserError(f"args.json: text_encoder_type {args['text_encoder_type']!r}; only CLIP is wired")
+    if args.get("emb_policy", "add") != "add":
+        raise UserError(f"args.json: emb_policy {args['emb_policy']!r}; only 'add' is implemented")
+    if args.get("context_len", 0) or args.get("pred_len", 0):
+        raise UserError("args.json: context_len / pred_len set (DiP, autoregressive); not supported")
+    if args.get("multi_target_cond") or args.get("lambda_target_loc", 0):
+        raise UserError("args.json: target-location conditioning is not supported")
+    if args.get("dataset", "humanml") not in ("humanml",) or nfeats != 263:
+        raise UserError(f"args.json: dataset {args.get('dataset')!r} ({nfeats} features); only HumanML3D")
+    if args.get("noise_schedule", "cosine") != "cosine":
+        raise UserError(f"args.json: noise_schedule {args['noise_schedule']!r}; only 'cosine' is implemented")
+    for key, have in (("latent_dim", d), ("layers", layers)):
+        if key in args and int(args[key]) != have:
+            raise UserError(f"args.json says {key} = {args[key]}, the checkpoint's weights have {have}: "
+                            "this args.json does not belong to this checkpoint")
+
+
+def official_heads(heads: int | None, args: dict | None, latent_dim: int) -> tuple[int, str]:
+    """(heads, where that number comes from). The state dict does not store it (the in-projection is
+    (3d, d) for any head count), so it is taken from ``heads``, from args.json, or MDM's fixed 4;
+    a given ``heads`` that contradicts args.json, or that does not divide latent_dim, is an error."""
+    saved = None
+    if args is not None:
+        for key in ("heads", "num_heads", "n_heads"):
+            if key in args:
+                saved = (int(args[key]), f"args.json '{key}'")
+                break
+    if heads is not None:
+        heads = int(heads)
+        if saved is not None and saved[0] != heads:
+            raise UserError(f"heads = {heads} given, but {saved[1]} says {saved[0]}: a wrong head count "
+                            "loads without error and gives wrong outputs")
+        src = "given" + (f" (agrees with {saved[1]})" if saved else "")
+        if saved is None and args is not None and heads != MDM_HEADS:
+            import warnings
+
+            warnings.warn(f"heads = {heads} given for a checkpoint whose args.json has no head count: MDM's "
+                          f"own code always builds {MDM_HEADS} heads", stacklevel=3)
+            src += f"; MDM's own code always uses {MDM_HEADS}"
+    elif saved is not None:
+        heads, src = saved[0], saved[1]
+    elif args is not None:
+        heads = MDM_HEADS
+        src = f"MDM's fixed num_heads = {MDM_HEADS} (args.json beside the checkpoint has no head count)"
+    else:
+        heads = MDM_HEADS
+        src = (f"assumed: MDM's fixed num_heads = {MDM_HEADS}; not stored in the state dict and no "
+               "args.json beside the checkpoint")
+    if heads < 1 or latent_dim % heads:
+        raise UserError(f"heads = {heads} does not divide the checkpoint's latent_dim {latent_dim}")
+    return heads, src
+
+
+def official_mask_frames(args: dict | None) -> tuple[bool, str]:
+    """(mask_frames, where that comes from): args.json's ``mask_frames`` when it has one; an args.json
+    without the key predates the option (False); without args.json, the 2022 release's False."""
+    if args is not None and "mask_frames" in args:
+        return bool(args["mask_frames"]), "args.json 'mask_frames'"
+    if args is not None:
+        return False, "args.json has no 'mask_frames' (it predates MDM's --mask_frames): off"
+    return False, ("assumed off: the 2022 release (humanml_trans_enc_512) was trained without frame masking; "
+                   "no args.json beside the checkpoint to say otherwise")
 
 
 def convert_official_state_dict(
-    sd: dict, heads: int = 4, use_avg: bool = True
+    sd: dict, heads: int | None = None, use_avg: bool = True, args: dict | None = None
 ) -> tuple[DenoiserConfig, dict]:
     """Map an official MDM state dict (spec §2.4) to ``(DenoiserConfig, our state dict)``.
 
     Accepts the flat dict or the EMA wrapper ``{'model', 'model_avg'}`` (``model_avg`` preferred when
     ``use_avg``); drops ``clip_model.*`` and the two ``.pe`` buffers; every other key must map.
-    ``heads`` is not recoverable from the shapes (official: 4).
+    ``heads`` is not recoverable from the shapes: see :func:`official_heads` (default MDM's 4);
+    ``args`` (MDM's args.json) sets mask_frames, cond_mask_prob and pos_embed_max_len and is checked
+    against the weights (see :func:`_check_official_args`).
     """
     if "model" in sd and isinstance(sd["model"], dict):
         sd = sd["model_avg"] if use_avg and isinstance(sd.get("model_avg"), dict) else sd["model"]
@@ -294,6 +394,10 @@ def convert_official_state_dict(
     except KeyError as err:
         raise ValueError(f"not an MDM state dict: missing {err}") from err
     layers = 1 + max(int(m.group(1)) for k in sd if (m := _OFFICIAL_LAYER.match(k)))
+    if args is not None:
+        _check_official_args(args, int(d), layers, int(nfeats))
+    heads, _ = official_heads(heads, args, int(d))
+    mask_frames, _ = official_mask_frames(args)
     config = DenoiserConfig(
         nfeats=int(nfeats),
         latent_dim=int(d),
@@ -302,8 +406,9 @@ def convert_official_state_dict(
         ff_size=int(ff),
         dropout=0.1,
         text_dim=int(text_dim),
-        cond_mask_prob=0.1,
-        mask_frames=False,
+        cond_mask_prob=float((args or {}).get("cond_mask_prob", 0.1)),
+        mask_frames=mask_frames,
+        max_len=int((args or {}).get("pos_embed_max_len", 5000)),
     )
     with torch.device("meta"):  # key names only, no allocation
         expected = set(Denoiser(config).state_dict())
@@ -316,27 +421,56 @@ def convert_official_state_dict(
     return config, {k: v.float() for k, v in sd.items()}
 
 
+def read_official_checkpoint(path) -> dict:
+    """``torch.load`` of an MDM checkpoint, tensors only (``weights_only``)."""
+    from mic_sim.errors import readable_file
+
+    readable_file(path, "MDM checkpoint")
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # noqa: BLE001 - one line for the user, whatever torch raised
+        raise UserError(f"{path}: not loadable as a tensors-only checkpoint "
+                        f"({type(err).__name__}: {str(err).splitlines()[0][:200]})") from None
+
+
 def load_official_mdm(
     path_or_state: str | os.PathLike | dict,
     text_encoder: TextEncoder,
     stats=None,
-    heads: int = 4,
+    heads: int | None = None,
     use_avg: bool = True,
     device="cpu",
+    args: dict | None = None,
 ) -> MotionPrior:
     """An official MDM checkpoint (e.g. ``humanml_trans_enc_512/model000475000.pt``) as a ``MotionPrior``.
 
     ``text_encoder`` must give the model's text_dim (512 for CLIP ViT-B/32); ``stats`` are HumanML3D's
-    Mean/Std (the model works in their normalised space).
+    Mean/Std (the model works in their normalised space). ``args``: MDM's args.json (default: the one
+    beside the checkpoint, when loading from a path). The head count and frame masking, which the state
+    dict does not store, and where each came from, are in the prior's ``info`` (``heads``,
+    ``heads_source``, ``mask_frames``, ``mask_frames_source``); so are the diffusion steps.
     """
-    sd = path_or_state
-    if not isinstance(sd, dict):
-        sd = torch.load(sd, map_location="cpu", weights_only=True)
-    config, ours = convert_official_state_dict(sd, heads=heads, use_avg=use_avg)
+    path = None if isinstance(path_or_state, dict) else path_or_state
+    sd = path_or_state if path is None else read_official_checkpoint(path)
+    if args is None:
+        args = read_official_args(path)
+    config, ours = convert_official_state_dict(sd, heads=heads, use_avg=use_avg, args=args)
     den = Denoiser(config)
     den.load_state_dict(ours)
+    _, heads_source = official_heads(heads, args, config.latent_dim)
+    _, mask_source = official_mask_frames(args)
+    steps = int((args or {}).get("diffusion_steps", 1000))
     info = {
         "source": "official MDM checkpoint",
-        "path": None if isinstance(path_or_state, dict) else str(path_or_state),
+        # the file's name only: a prior's info must not carry this machine's paths
+        "checkpoint": None if path is None else Path(path).name,
+        "args_json": args is not None,
+        "heads": config.heads,
+        "heads_source": heads_source,
+        "mask_frames": config.mask_frames,
+        "mask_frames_source": mask_source,
+        "diffusion_steps": steps,
+        "ema": bool(use_avg and isinstance(sd, dict) and isinstance(sd.get("model_avg"), dict)),
+        "text_encoder": getattr(text_encoder, "name", type(text_encoder).__name__),
     }
-    return MotionPrior(den, text_encoder, GaussianDiffusion(1000), stats, info).to(device)
+    return MotionPrior(den, text_encoder, GaussianDiffusion(steps), stats, info).to(device)
