@@ -16,7 +16,7 @@ def real_data_reference(data_dir, evaluator=None, seed: int = 0, max_len: int = 
     FID(test, train), FID(test half, other half); Diversity of the test split."""
     from ..data.dataset import MotionDataset
     from . import diversity, fid, max_acceleration, r_precision, skating_ratio
-    from .evaluator import load_evaluator
+    from .evaluator import evaluator_description, load_evaluator
 
     ev = evaluator if evaluator is not None else load_evaluator()
     rng = np.random.default_rng(seed)
@@ -32,8 +32,12 @@ def real_data_reference(data_dir, evaluator=None, seed: int = 0, max_len: int = 
     f_train, l_train = train.padded_features(max_len)
     e_test = ev.embed_motion(f_test, l_test)
     e_train = ev.embed_motion(f_train, l_train)
-    captions = [str(rng.choice(c)) for c in test.captions]
-    t_emb = ev.embed_text(captions)
+    pick = [int(rng.integers(len(c))) for c in test.captions]
+    if test.tokens is not None and hasattr(ev, "embed_tokens"):
+        # a HumanML3D folder's own tokens of the chosen caption (how MDM feeds the T2M evaluator)
+        t_emb = ev.embed_tokens([test.tokens[k][i] for k, i in enumerate(pick)])
+    else:
+        t_emb = ev.embed_text([test.captions[k][i] for k, i in enumerate(pick)])
     top, match = r_precision(t_emb, e_test, rng=rng)
     out.update({"r_precision_top1": float(top[0]), "r_precision_top2": float(top[1]),
                 "r_precision_top3": float(top[2]), "matching_score": match,
@@ -49,6 +53,7 @@ def real_data_reference(data_dir, evaluator=None, seed: int = 0, max_len: int = 
     out["fid_test_half_vs_half"] = fid(e_test[side], e_test[~side])
     out["diversity_test"] = diversity(e_test, rng, min(300, len(e_test)))
     out["diversity_train"] = diversity(e_train, rng, min(300, len(e_train)))
+    out["evaluator"] = evaluator_description(ev)
     return out
 
 
@@ -98,7 +103,10 @@ def model_card(ev, ref: dict | None) -> str:
 def cmd_eval(args) -> int:
     from .evaluator import load_evaluator
 
-    ref = real_data_reference(args.data, load_evaluator(args.evaluator), seed=args.seed)
+    spec = args.evaluator or os.environ.get("MIC_SIM_EVALUATOR")
+    if spec and spec.startswith("t2m:") and ",data=" not in spec:
+        spec += f",data={args.data}"  # the T2M evaluator takes its caption tokens from --data
+    ref = real_data_reference(args.data, load_evaluator(spec), seed=args.seed)
     text = json.dumps(ref, indent=1)
     print(text)
     if args.json:
@@ -128,7 +136,9 @@ def register(subparsers) -> None:
     p.add_argument("--data", default=os.environ.get("MIC_SIM_DATA"),
                    required="MIC_SIM_DATA" not in os.environ,
                    help="dataset folder (default $MIC_SIM_DATA)")
-    p.add_argument("--evaluator", default=None, help="checkpoint (default: $MIC_SIM_EVALUATOR or shipped)")
+    p.add_argument("--evaluator", default=None,
+                   help="checkpoint, or t2m:DIR for the official T2M evaluator (default: $MIC_SIM_EVALUATOR "
+                        "or the shipped one)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", default=None, help="also write the row to this JSON file")
     p.set_defaults(func=cmd_eval)

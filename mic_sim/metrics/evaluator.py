@@ -16,6 +16,7 @@ import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 
@@ -91,6 +92,11 @@ class SentenceEncoder:
 class TextMotionEvaluator:
     """Embeds motions (raw 263-d features or joints) and texts into one space."""
 
+    # which evaluator produced a table's FID / R-precision (the T2M one says "t2m"; see describe())
+    kind: ClassVar[str] = "mic-sim"
+    label: ClassVar[str] = ("mic-sim's own text-motion evaluator (InfoNCE on MiniLM; values not comparable "
+                            "with T2M's)")
+
     motion_encoder: object
     text_head: object
     mean: np.ndarray
@@ -99,6 +105,9 @@ class TextMotionEvaluator:
     meta: dict
     sentence_encoder: SentenceEncoder | None = None
     reference_stats: dict | None = None  # split -> (mean (D,), cov (D, D)) of real embeddings
+
+    def describe(self) -> str:
+        return self.label
 
     def fid_to_reference(self, emb, split: str = "test") -> float:
         """FID of embeddings ``(N, D)`` against the stored statistics of the real ``split``."""
@@ -169,10 +178,18 @@ class TextMotionEvaluator:
         return path
 
 
-def load_evaluator(path: str | os.PathLike | None = None) -> TextMotionEvaluator:
-    """The evaluator at ``path``, else ``$MIC_SIM_EVALUATOR``, else the shipped checkpoint."""
+def load_evaluator(path: str | os.PathLike | None = None):
+    """The evaluator at ``path``, else ``$MIC_SIM_EVALUATOR``, else the shipped checkpoint.
+
+    ``t2m:DIR[,data=HML_DIR]`` is the official T2M evaluator (``mic_sim.metrics.t2m_evaluator``), with
+    the HumanML3D folder whose test split is its FID reference and whose captions give the tokens."""
     torch = _torch()
-    path = Path(path or os.environ.get("MIC_SIM_EVALUATOR") or EVALUATOR_FILE)
+    spec = os.fspath(path or os.environ.get("MIC_SIM_EVALUATOR") or EVALUATOR_FILE)
+    if spec.startswith("t2m:"):
+        from .t2m_evaluator import load_t2m_evaluator
+
+        return load_t2m_evaluator(spec)
+    path = Path(spec)
     if not path.is_file():
         raise FileNotFoundError(f"evaluator checkpoint {path} not found: run `mic-sim evaluator train`")
     ck = torch.load(path, map_location="cpu", weights_only=False)
@@ -188,6 +205,12 @@ def load_evaluator(path: str | os.PathLike | None = None) -> TextMotionEvaluator
            for k, (m, c) in (ck.get("reference_stats") or {}).items()}
     return TextMotionEvaluator(me, th, np.asarray(ck["mean"]), np.asarray(ck["std"]), cfg, ck.get("meta", {}),
                                reference_stats=ref)
+
+
+def evaluator_description(ev) -> str:
+    """One line naming the evaluator behind FID / Diversity / R-precision (for tables and reports)."""
+    describe = getattr(ev, "describe", None)
+    return describe() if callable(describe) else type(ev).__name__
 
 
 # --------------------------------------------------------------------------------------------------
