@@ -142,8 +142,8 @@ def _checked(path: str, joints: np.ndarray, lengths, source: str) -> np.ndarray:
         if not 0.2 <= reach <= 3.0:
             unit = " (centimetres or millimetres?)" if reach > 3.0 else ""
             norm = " (normalised features? pass raw ones)" if source == "features" else ""
-            raise UserError(f"{path}: motion {i} has its head {reach:.3g} from its pelvis{unit}{norm}; "
-                            "expected metres (a person's is about 0.5 m)")
+            raise UserError(f"{path}: in motion {i} the head is {reach:.3g} units from the pelvis{unit}"
+                            f"{norm}; expected metres (about 0.5 for a person)")
     return joints
 
 
