@@ -1,14 +1,15 @@
 """Bake-off of prior designs at one CPU budget, judged on the gait of generated motion (issue #17).
 
     python benchmarks/prior_bakeoff.py speed  --data DATA_DIR --out DIR [--designs A B ...]
-    python benchmarks/prior_bakeoff.py train  --data DATA_DIR --out DIR --design A --compute-s 2400
+    python benchmarks/prior_bakeoff.py train  --data DATA_DIR --out DIR --design A --train-s 1200
     python benchmarks/prior_bakeoff.py report --data DATA_DIR --out DIR [--designs A B ...]
 
 ``speed`` measures, in one run and interleaved (the machine's speed drifts), each design's seconds
 per training step on real batches and its seconds per DDIM step at 16 x 196 (CFG batched), and
-writes ``DIR/speed.json``. ``train`` gives a design ``compute_s / s_per_step`` optimiser steps (the
-same compute for every design, whatever else the machine is doing meanwhile), with the gait curve
-(``mic_sim.prior.gait_eval``) every quarter; the run folder ``DIR/NAME`` resumes with the same command.
+writes ``DIR/speed.json``. ``train`` trains a design until its training time (optimiser steps only,
+summed over resumes) reaches ``--train-s``, with the gait curve (``mic_sim.prior.gait_eval``) every
+``--eval-every`` steps; the run folder ``DIR/NAME`` resumes with the same command. Designs trained side
+by side share the machine's load, so compare designs of one pair first (the report lists the pairs).
 ``report`` evaluates every trained design the same way (gait at DDIM 10 and 50 on the fixed prompt
 groups; skating / max acc against real and the simulation check's pass rate on 64 test captions)
 and writes ``DIR/bakeoff.md`` and ``bakeoff.json``. The planned schedule of every design is long
@@ -29,27 +30,27 @@ import torch
 PLANNED_STEPS = 40_000
 # A design is a set of TrainConfig overrides (model = DenoiserConfig overrides).
 BASE = dict(batch=32, lr=2e-4, warmup=200, lr_min_ratio=0.1, loss_weighting="v", ema_beta=0.999,
-            foot_contact_weight=1.0, velocity_weight=0.5, ckpt_every=250)
+            foot_contact_weight=1.0, velocity_weight=0.5, ckpt_every=250,
+            source_weights={"lowmotion": 8.0})  # about 5 % of the drawn clips
+_MDM = dict(latent_dim=128, layers=4, heads=4, ff_size=512, parameterization="skip", temporal_conv=5)
+_UNET = dict(arch="unet", latent_dim=128, unet_channels=(64, 128, 256), unet_attn_layers=2,
+             parameterization="skip", temporal_conv=5)
+# What the overfit diagnosis (32 walking clips, docs/ARCHITECTURE.md) found: a 5x learning rate, and the
+# decode's channels (root, ric) emphasised 3x so that the same residual error is 3x smaller in metres.
+_FIX = dict(lr=1e-3, emphasis={"root": 3.0, "ric": 3.0})
 DESIGNS: dict[str, dict] = {
     # today's shipped structure and recipe (run 7), from scratch
-    "mdm": dict(model=dict(latent_dim=128, layers=4, heads=4, ff_size=512, parameterization="skip",
-                           temporal_conv=5)),
-    # the same at a 5x learning rate
-    "mdm_lr1e-3": dict(lr=1e-3, model=dict(latent_dim=128, layers=4, heads=4, ff_size=512,
-                                           parameterization="skip", temporal_conv=5)),
+    "mdm": dict(model=_MDM),
+    # the same network with the diagnosis' fixes
+    "mdm_fix": dict(**_FIX, model=_MDM),
     # temporal patching: 4 frames per token, a 2x wider transformer at about the same cost
-    "patch4": dict(lr=1e-3, model=dict(latent_dim=256, layers=4, heads=4, ff_size=1024, patch=4,
-                                       parameterization="skip", temporal_conv=5)),
+    "patch4_fix": dict(**_FIX, model=dict(_MDM, latent_dim=256, ff_size=1024, patch=4)),
     # the 1-D conv U-Net (prior/unet.py)
-    "unet": dict(lr=1e-3, model=dict(arch="unet", latent_dim=128, unet_channels=(64, 128, 256),
-                                     unet_attn_layers=2, parameterization="skip", temporal_conv=5)),
-    # root and ric channels emphasised 3x (their std / 3)
-    "mdm_lr1e-3_emph3": dict(lr=1e-3, emphasis={"root": 3.0, "ric": 3.0},
-                             model=dict(latent_dim=128, layers=4, heads=4, ff_size=512,
-                                        parameterization="skip", temporal_conv=5)),
-    "unet_emph3": dict(lr=1e-3, emphasis={"root": 3.0, "ric": 3.0},
-                       model=dict(arch="unet", latent_dim=128, unet_channels=(64, 128, 256),
-                                  unet_attn_layers=2, parameterization="skip", temporal_conv=5)),
+    "unet_fix": dict(**_FIX, model=_UNET),
+    # a smaller U-Net, at about the sampling cost of today's prior
+    "unet_small_fix": dict(**_FIX, model=dict(_UNET, unet_channels=(64, 128, 192), unet_attn_layers=1)),
+    # the U-Net on crops of at most 96 rows (convolutions do not care where a frame is), more steps
+    "unet_fix_short": dict(**_FIX, max_len=96, full_clip_prob=0.0, model=_UNET),
 }
 
 
@@ -128,19 +129,18 @@ def cmd_train(args) -> int:
 
     torch.set_num_threads(args.threads)
     out = Path(args.out)
-    speed = json.loads((out / "speed.json").read_text())["designs"][args.design]
-    steps = int(round(args.compute_s / speed["s_per_step"]))
+    speed = json.loads((out / "speed.json").read_text())["designs"].get(args.design, {})
     cfg = train_config(args.design)
-    cfg.eval_every = max(1, steps // 4)
+    cfg.eval_every = args.eval_every
     data, stats, enc = _data(args.data, cfg)
     val, _, _ = _data(args.data, cfg, "val")
     run = out / args.design
     tr = Trainer(cfg, data, run, val, stats=stats, text_encoder=enc,
-                 info={"bakeoff": {"compute_s": args.compute_s, "steps": steps, **speed}},
+                 info={"bakeoff": {"train_s": args.train_s, **speed}},
                  evaluator=lambda prior: gait_eval(prior, steps=(10,), samples=2))
     if (run / "last.pt").exists():
         tr.load()
-    tr.run(max_steps=steps - tr.step, progress=not args.no_progress)
+    tr.run(progress=not args.no_progress, train_budget_s=args.train_s)
     print(f"{args.design}: {tr.step} steps, {tr.elapsed:.0f} s of training")
     return 0
 
@@ -211,7 +211,9 @@ def main(argv=None) -> int:
     sp.add_argument("--ddim", type=int, default=5)
     tp = sub.choices["train"]
     tp.add_argument("--design", required=True, choices=list(DESIGNS))
-    tp.add_argument("--compute-s", type=float, required=True, help="training seconds at the measured speed")
+    tp.add_argument("--train-s", type=float, required=True,
+                    help="training time of the run (optimiser steps only, summed over resumes)")
+    tp.add_argument("--eval-every", type=int, default=500, help="steps between gait evaluations")
     tp.add_argument("--no-progress", action="store_true")
     sub.choices["report"].add_argument("--n", type=int, default=64, help="test captions")
     args = ap.parse_args(argv)

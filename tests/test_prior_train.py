@@ -342,3 +342,19 @@ def test_emphasised_stats_divide_the_named_groups_std():
         emphasised_stats(base, {"feet": 2.0})
     with pytest.raises(ValueError, match="> 0"):
         emphasised_stats(base, {"ric": 0.0})
+
+
+def test_train_budget_counts_training_time_over_resumes(tmp_path):
+    cfg = TrainConfig(steps=5, batch=4, ckpt_every=100, bucket=2, warmup=2, model=dict(TINY),
+                      val_batches=0, text_encoder="hash-8")
+    tr = Trainer(cfg, tiny_data(), tmp_path / "run")
+    tr.run(progress=False, train_budget_s=0.0)
+    assert tr.step == 0
+    tr.run(max_steps=2, progress=False, train_budget_s=1e9)
+    assert tr.step == 2 and tr.elapsed > 0
+    again = Trainer(cfg, tiny_data(), tmp_path / "run")
+    again.load()
+    again.run(progress=False, train_budget_s=again.elapsed)  # budget already spent: nothing more
+    assert again.step == 2
+    again.run(progress=False, train_budget_s=1e9)
+    assert again.step == 5

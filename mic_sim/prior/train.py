@@ -463,9 +463,17 @@ class Trainer:
 
     # -- loop ---------------------------------------------------------------------------------
     def run(
-        self, max_steps: int | None = None, progress: bool = True, time_budget_s: float | None = None
+        self,
+        max_steps: int | None = None,
+        progress: bool = True,
+        time_budget_s: float | None = None,
+        train_budget_s: float | None = None,
     ) -> None:
-        """Train up to ``cfg.steps`` (or ``max_steps`` more steps), checkpointing every ``ckpt_every``."""
+        """Train up to ``cfg.steps`` (or ``max_steps`` more steps), checkpointing every ``ckpt_every``.
+
+        ``time_budget_s`` stops this call after that much wall time; ``train_budget_s`` stops the run
+        once its total training time (``elapsed``: optimiser steps only, summed over resumes) reaches
+        it, the budget a bake-off gives every design."""
         from tqdm import tqdm
 
         end = self.cfg.steps if max_steps is None else min(self.cfg.steps, self.step + max_steps)
@@ -478,7 +486,9 @@ class Trainer:
         t_start = time.time()
         bar = tqdm(total=end, initial=self.step, disable=not progress, dynamic_ncols=True, desc="train")
         try:
-            while self.step < end and not self._stop:
+            while self.step < end and not self._stop and not (
+                train_budget_s is not None and self.elapsed >= train_budget_s
+            ):
                 t0 = time.time()
                 loss = self._train_step()
                 self.elapsed += time.time() - t0
@@ -502,6 +512,8 @@ class Trainer:
                     row["val_loss"] = self.val_loss()
                     self.save()
                 if time_budget_s is not None and time.time() - t_start > time_budget_s:
+                    break
+                if train_budget_s is not None and self.elapsed >= train_budget_s:
                     break
         finally:
             bar.close()
