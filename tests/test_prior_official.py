@@ -24,6 +24,7 @@ from mic_sim.prior.model import convert_official_state_dict, load_official_mdm, 
 from mic_sim.prior.official import (  # noqa: E402
     official_prior_spec,
     parse_prior_spec,
+    prior_files,
     prior_spec_from_args,
     resolve_prior,
 )
@@ -182,6 +183,7 @@ def test_one_id_wires_checkpoint_clip_and_stats(official, hml, monkeypatch):
     assert emb.shape == (1, TEXT)
     xn = prior.sample(["the person walks"], [24], [0], steps=2)
     assert xn.shape == (1, 24, 263) and torch.isfinite(prior.to_joints(xn)).all()
+    assert [f.name for f in prior_files(spec)] == ["model000000.pt", "args.json", "Mean.npy", "Std.npy"]
     monkeypatch.setenv("MIC_SIM_PRIOR", spec)
     assert load_prior().info["checkpoint"] == "model000000.pt"
     with pytest.raises(UserError, match="--stats HML_DIR"):

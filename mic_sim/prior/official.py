@@ -24,7 +24,7 @@ from pathlib import Path
 from mic_sim.errors import UserError
 
 __all__ = ["OFFICIAL_PREFIX", "parse_prior_spec", "official_prior_spec", "prior_spec_from_args",
-           "resolve_stats", "load_official_stack", "resolve_prior"]
+           "prior_files", "resolve_stats", "load_official_stack", "resolve_prior"]
 
 OFFICIAL_PREFIX = "official:"
 SPEC_KEYS = ("stats", "clip", "tokenizer", "heads")
@@ -77,6 +77,21 @@ def prior_spec_from_args(args) -> str | None:
                 raise UserError(f"--{key} {val} contradicts {key}={opts[key]} in --prior")
             opts[key] = val
     return official_prior_spec(path, **opts)
+
+
+def prior_files(spec) -> list[Path]:
+    """The files a prior id's weights and statistics come from (for fingerprinting a prior): the
+    checkpoint (and its args.json) and the stats / clip paths given, or just the path of a plain id."""
+    spec = os.fspath(spec)
+    if not spec.startswith(OFFICIAL_PREFIX):
+        return [Path(spec)]
+    path, opts = parse_prior_spec(spec)
+    files = [Path(path), Path(path).parent / "args.json"]
+    for key in ("stats", "clip", "tokenizer"):
+        if key in opts:
+            p = Path(opts[key]).expanduser()
+            files += [p / "Mean.npy", p / "Std.npy"] if key == "stats" and p.is_dir() else [p]
+    return [f for f in files if f.exists()]
 
 
 def resolve_stats(stats, checkpoint=None):
