@@ -176,14 +176,17 @@ class _Stage:
         cam.azimuth, cam.elevation = self.azimuth, -8.0
         return cam
 
-    def frame(self, t: int) -> tuple[np.ndarray, np.ndarray]:
-        """RGB images (reference, simulated with the reference as a ghost) of frame t."""
+    def frame(self, t: int, reference: bool = True) -> tuple[np.ndarray | None, np.ndarray]:
+        """RGB images (reference, simulated with the reference as a ghost) of frame t; the reference
+        image is None when ``reference`` is False (half the rendering)."""
         m, rend = self.model, self.renderer
         cam = self._camera(t)
         self._pose(self.ref, self.ref_qpos[t])
-        m.geom_rgba[self.body_geoms] = REFERENCE_RGBA
-        rend.update_scene(self.ref, cam)
-        ref_img = rend.render().copy()
+        ref_img = None
+        if reference:
+            m.geom_rgba[self.body_geoms] = REFERENCE_RGBA
+            rend.update_scene(self.ref, cam)
+            ref_img = rend.render().copy()
         m.geom_rgba[self.body_geoms] = SIMULATED_RGBA
         if not self._pose(self.sim, self.sim_qpos[t]):  # diverged: the ghost alone
             m.geom_rgba[self.body_geoms, 3] = 0.0
@@ -260,6 +263,21 @@ def _frames(L: int, n: int, fail: int | None) -> list[int]:
         picks[int(np.argmin([abs(p - fail) for p in picks]))] = fail
         picks = sorted(set(picks))
     return picks
+
+
+def render_frames(joints: np.ndarray, result, frames, scene=None, size: tuple[int, int] = (320, 384),
+                  reference: bool = True) -> list[tuple[np.ndarray | None, np.ndarray]]:
+    """RGB images ``(reference, simulated with the reference as a ghost)`` of the given ``frames`` of
+    ``result`` (of ``SimulationCheck(record_qpos=True)`` on ``joints (T,22,3)`` in ``scene``), each
+    ``size`` = (width, height), for pictures composed elsewhere (the benchmark's report); the
+    reference images are None when ``reference`` is False. Raises :class:`NoGL` when no OpenGL
+    context can be had."""
+    width, height = (int(v) // 16 * 16 for v in size)
+    stage = _Stage(joints, result, scene, width, height)
+    try:
+        return [stage.frame(int(t), reference) for t in frames]
+    finally:
+        stage.close()
 
 
 def verdict_text(result) -> str:
@@ -376,4 +394,4 @@ def _need_ffmpeg() -> None:
                         "imageio-ffmpeg); .png and .gif need nothing more") from None
 
 
-__all__ = ["SUFFIXES", "NoGL", "render_result", "first_failing_frame"]
+__all__ = ["SUFFIXES", "NoGL", "render_result", "render_frames", "first_failing_frame"]
