@@ -268,9 +268,11 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
 def prior_for(args):
     """The prior ``--prior`` / ``--stats`` / ``--clip`` name; an official checkpoint's stats default to
     ``--data`` when that is a HumanML3D folder."""
+    import os
+
     from .official import OFFICIAL_PREFIX, parse_prior_spec, prior_spec_from_args
 
-    spec = prior_spec_from_args(args)
+    spec = prior_spec_from_args(args) or os.environ.get("MIC_SIM_PRIOR")
     if spec and spec.startswith(OFFICIAL_PREFIX) and "stats" not in parse_prior_spec(spec)[1]:
         from mic_sim.data.humanml3d import is_humanml3d_dir
 
