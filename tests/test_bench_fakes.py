@@ -106,7 +106,7 @@ SCENE_CALLS: list[str] = []
 
 def bench_scene_plot(ax, task, info) -> None:
     SCENE_CALLS.append(task)
-    ax.plot([-1, 1], [0, 0], [1.3, 1.3], color="k")
+    ax.plot([-1, 1], [0, 0], color="k")  # the motion figure's top view: world (x, z)
 
 
 def test_fake_cell_is_a_function_of_the_cell():

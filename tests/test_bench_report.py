@@ -148,7 +148,8 @@ def test_writers_and_plots(tmp_path):
         task_meta=fakes.bench_task_meta,
         scene_plot=fakes.bench_scene_plot,
         command="mic-sim bench run --samples 3",
-        motion_samples=2,
+        motion_samples=1,
+        render=False,  # the simulation figures: tests/test_bench_plots.py
     )
     for name in ("table2", "table4"):
         for ext in ("md", "csv", "tex"):
@@ -175,8 +176,10 @@ def test_writers_and_plots(tmp_path):
         assert (out / "figures" / f"metrics_{task}.png").exists()
         assert (out / "figures" / f"motions_{task}.png").exists()
     assert (out / "figures" / "pass_reasons.png").exists()
-    # HSI-1: MIC and the best baseline x 2 samples; HSI-2 (Table 4 only): MIC alone, no baseline there
-    assert fakes.SCENE_CALLS == ["HSI-1"] * 4 + ["HSI-2"] * 2
+    assert not (out / "figures" / "simulation_HSI-1.png").exists()
+    # on each motion row's top view: HSI-1, MIC, the best baseline and unconstrained MDM; HSI-2 (Table 4
+    # only): MIC alone, no baseline there
+    assert fakes.SCENE_CALLS == ["HSI-1"] * 3 + ["HSI-2"]
     results = (out / "results.md").read_text()
     assert "mic-sim bench run --samples 3" in results
     assert written["results.md"].exists()
@@ -204,14 +207,14 @@ def test_best_baseline_prefers_pass_then_unsucc():
 
     d = pd.DataFrame(
         {
-            "method": ["mic", "ik", "dno", "realign"],
-            "n": [3, 3, 3, 0],
-            "pass": [0.9, 0.5, 0.5, 1.0],
-            "unsucc": [0.1, 0.3, 0.2, 0.0],
-            "c_err": [0.0, 0.1, 0.2, 0.0],
+            "method": ["mic", "mdm", "ik", "dno", "realign"],
+            "n": [3, 3, 3, 3, 0],
+            "pass": [0.9, 0.9, 0.5, 0.5, 1.0],
+            "unsucc": [0.1, 0.0, 0.3, 0.2, 0.0],
+            "c_err": [0.0, 0.0, 0.1, 0.2, 0.0],
         }
     )
-    assert best_baseline(d) == "dno"
+    assert best_baseline(d) == "dno"  # unconstrained MDM is never "the best baseline"
 
 
 def test_markdown_and_latex_escape():

@@ -6,7 +6,8 @@ The benchmark's real parts are reached through a *hooks module* (``--hooks``, en
 - ``bench_cell(cell) -> dict`` (required; see :mod:`mic_sim.bench.executors`),
 - ``bench_set_metrics(task, method, rows, load_arrays) -> dict`` (FID / Diversity / R-precision),
 - ``bench_method_meta(method) -> dict`` and ``bench_task_meta(task) -> dict`` (labels, deviations),
-- ``bench_scene_plot(ax, task, info)`` (draws the scene under the stick figures).
+- ``bench_scene_plot(ax, task, info)`` (draws more on the motion figures' top views, plot
+  coordinates world (x, z); the task's scene itself is drawn by ``plots.py``).
 
 Only ``bench_cell`` is required; the others are used when present.
 """
@@ -152,6 +153,9 @@ def _add_common(p: argparse.ArgumentParser) -> None:
         help="where tables and figures go (default: reports; reports/quick with --quick)",
     )
     p.add_argument("--no-plots", action="store_true", help="tables only")
+    p.add_argument("--no-render", action="store_true",
+                   help="no simulation figures (they re-simulate a few stored motions and render them with "
+                   "MuJoCo's offscreen renderer; skipped anyway where no OpenGL is available)")
 
 
 def _add_config(p: argparse.ArgumentParser) -> None:
@@ -205,6 +209,7 @@ def _write_reports(args, store: ResultStore, config: BenchConfig, hooks: dict) -
         task_meta=hooks.get("bench_task_meta"),
         scene_plot=hooks.get("bench_scene_plot"),
         plots=not args.no_plots,
+        render=not args.no_render,
         command=args.command_line,
     )
     print(f"reports: {len(written)} files in {out}")

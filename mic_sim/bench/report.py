@@ -469,9 +469,11 @@ def write_reports(
     scene_plot=None,
     plots: bool = True,
     command: str | None = None,
-    motion_samples: int = 3,
+    motion_samples: int = 2,
+    render: bool = True,
 ) -> dict[str, Path]:
-    """Every table (md/csv/tex), timing, errors and (optionally) the plots into ``out_dir``."""
+    """Every table (md/csv/tex), timing, errors and (optionally) the plots into ``out_dir``; ``render``:
+    also the simulated humanoid per task (MuJoCo's offscreen renderer; skipped without OpenGL)."""
     store = store if isinstance(store, ResultStore) else ResultStore(store)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -493,7 +495,8 @@ def write_reports(
         from . import plots as _plots
 
         written.update(
-            _plots.write_plots(tables, rows, store, out_dir, scene_plot=scene_plot, n_samples=motion_samples)
+            _plots.write_plots(tables, rows, store, out_dir, scene_plot=scene_plot, n_samples=motion_samples,
+                               render=render)
         )
     task_methods = task_rows(tables)
     paired = analysis.paired_table(rows, task_methods)
