@@ -172,8 +172,11 @@ def cmd_report(args) -> int:
                                "run_over_walk": q["text"]["run_over_walk"]}}
         print(name, json.dumps(rows[name]["test"]))
     (out / "bakeoff.json").write_text(json.dumps(rows, indent=2))
-    (out / "bakeoff.md").write_text(markdown(rows))
-    print(markdown(rows))
+    text = markdown(rows)
+    if args.overfit:
+        text += "\n" + overfit_markdown(Path(args.overfit))
+    (out / "bakeoff.md").write_text(text)
+    print(text)
     return 0
 
 
@@ -192,6 +195,34 @@ def markdown(rows: dict) -> str:
                 f"{wu['stance_slide']:.3f} | "
                 f"{r['test']['skating_vs_real']:.2f}x | {r['test']['max_acc_vs_real']:.2f}x | "
                 f"{r['test']['sim_pass']:.2f} | {r.get('s_per_ddim_step_16x196', float('nan')):.3f} |")
+    return "\n".join(lines) + "\n"
+
+
+# overfit_<name>.json files (benchmarks/prior_overfit.py, or its first probe's layout) -> one table
+OVERFIT_KEYS = (("sample", "gen10", "sample_ddim10"), ("sample", "gen50", "sample_ddim50"),
+                ("SDEdit t=80", "sdedit_t80", "sdedit_t80"), ("SDEdit t=180", "sdedit_t180", "sdedit_t180"))
+
+
+def overfit_markdown(folder: Path) -> str:
+    """The overfit runs stored in ``folder`` as a markdown table (planted share / bone p95 per mode)."""
+    files = sorted(folder.glob("overfit_*.json"))
+    if not files:
+        return ""
+    names = [f"{a} {b[-2:] if a == 'sample' else ''}".strip() for a, b, _ in OVERFIT_KEYS]
+    head = "| run | steps | " + " | ".join(f"{n} planted / bone p95" for n in names) + " |"
+    lines = [head, "|" + "---|" * (head.count("|") - 1)]
+    for f in files:
+        r = json.loads(f.read_text())
+        cells = []
+        for _, old, new in OVERFIT_KEYS:
+            m = r.get(new) or r.get(old)
+            cells.append(f"{m['planted_share']:.3f} / {m['bone_dev_p95']:.3f}" if m else "—")
+        lines.append(f"| {f.stem[len('overfit_'):]} | {r['steps']} | " + " | ".join(cells) + " |")
+    reals = [r.get("real") or r.get("real_first96") for r in map(lambda f: json.loads(f.read_text()), files)]
+    real = next((r for r in reals if r), None)
+    if real:
+        lines.append(f"| (the 32 clips themselves) | | {real['planted_share']:.3f} / "
+                     f"{real['bone_dev_p95']:.3f} | | | |")
     return "\n".join(lines) + "\n"
 
 
@@ -216,8 +247,24 @@ def main(argv=None) -> int:
     tp.add_argument("--eval-every", type=int, default=500, help="steps between gait evaluations")
     tp.add_argument("--no-progress", action="store_true")
     sub.choices["report"].add_argument("--n", type=int, default=64, help="test captions")
+    sub.choices["report"].add_argument("--overfit", default=None,
+                                       help="folder with overfit_*.json to tabulate as well")
+    tab = sub.add_parser("tables", help="rewrite bakeoff.md from bakeoff.json (+ overfit) computing nothing")
+    tab.add_argument("--out", required=True)
+    tab.add_argument("--overfit", default=None)
     args = ap.parse_args(argv)
-    return {"speed": cmd_speed, "train": cmd_train, "report": cmd_report}[args.cmd](args)
+    commands = {"speed": cmd_speed, "train": cmd_train, "report": cmd_report, "tables": cmd_tables}
+    return commands[args.cmd](args)
+
+
+def cmd_tables(args) -> int:
+    out = Path(args.out)
+    text = markdown(json.loads((out / "bakeoff.json").read_text()))
+    if args.overfit:
+        text += "\n" + overfit_markdown(Path(args.overfit))
+    (out / "bakeoff.md").write_text(text)
+    print(text)
+    return 0
 
 
 if __name__ == "__main__":
