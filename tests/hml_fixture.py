@@ -85,6 +85,14 @@ def write_fixture(out_dir) -> Path:
     return write_humanml3d(out_dir, build_clips())
 
 
+def shared_fixture(tmp_path_factory) -> Path:
+    """One fixture folder per pytest session (the test modules only read it)."""
+    path = tmp_path_factory.getbasetemp() / "HumanML3D-shared" / "HumanML3D"
+    if not (path / "all.txt").is_file():  # all.txt is among the last files written
+        write_fixture(path)
+    return path
+
+
 if __name__ == "__main__":
     if len(sys.argv) != 2:
         raise SystemExit("usage: python tests/hml_fixture.py OUT_DIR")

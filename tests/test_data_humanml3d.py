@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hml_fixture import write_fixture
+from hml_fixture import shared_fixture
 
 from mic_sim.data import MotionDataset
 from mic_sim.data.humanml3d import (
@@ -26,7 +26,7 @@ from mic_sim.motion.stats import FeatureStats
 
 @pytest.fixture(scope="module")
 def hml(tmp_path_factory):
-    return write_fixture(tmp_path_factory.mktemp("hml") / "HumanML3D")
+    return shared_fixture(tmp_path_factory)
 
 
 def test_written_layout_is_humanml3d(hml):

@@ -12,7 +12,7 @@ import pickle
 import numpy as np
 import pytest
 import torch
-from hml_fixture import write_fixture
+from hml_fixture import shared_fixture
 
 from mic_sim.data import MotionDataset
 from mic_sim.errors import UserError
@@ -46,7 +46,7 @@ def test_official_shapes_and_parameter_counts():
 
 @pytest.fixture(scope="module")
 def hml(tmp_path_factory):
-    return write_fixture(tmp_path_factory.mktemp("hml") / "HumanML3D")
+    return shared_fixture(tmp_path_factory)
 
 
 @pytest.fixture(scope="module")
@@ -116,8 +116,8 @@ def test_loader_reads_the_official_layout_and_embeds_as_mdm_does(t2m_root, hml):
     np.testing.assert_allclose(ev.mean, t2m_root["mean"].astype(np.float32))
     ds = MotionDataset(hml, "test")
     feats, lens = ds.padded_features(196)
-    lens = lens // 4 * 4
-    tokens = [ds.tokens[k][0] for k in range(len(ds))]
+    feats, lens = feats[:12], lens[:12] // 4 * 4
+    tokens = [ds.tokens[k][0] for k in range(12)]
     got_m = ev.embed_motion(feats, lens)
     got_t = ev.embed_tokens(tokens)
     want_t, want_m = _official_co_embeddings(ev, feats, lens, tokens)

@@ -16,7 +16,7 @@ import torch
 
 pytest.importorskip("transformers")
 
-from hml_fixture import write_fixture  # noqa: E402
+from hml_fixture import shared_fixture  # noqa: E402
 from test_prior_clip import MERGES, OpenAIText  # noqa: E402
 
 from mic_sim.errors import UserError  # noqa: E402
@@ -61,7 +61,7 @@ def mdm_state_dict(seed=0, d=D, layers=LAYERS, ff=FF, text=TEXT):
 
 @pytest.fixture(scope="module")
 def hml(tmp_path_factory):
-    return write_fixture(tmp_path_factory.mktemp("hml") / "HumanML3D")
+    return shared_fixture(tmp_path_factory)
 
 
 @pytest.fixture(scope="module")
@@ -190,7 +190,7 @@ def test_one_id_wires_checkpoint_clip_and_stats(official, hml, monkeypatch):
         resolve_prior(f"official:{official['ckpt']}")
 
 
-def test_generate_and_evaluate_commands_take_the_official_stack(official, hml, monkeypatch, tmp_path):
+def test_generate_and_evaluate_commands_take_the_official_stack(official, hml, monkeypatch, tmp_path, capsys):
     from mic_sim.cli import main
 
     monkeypatch.setenv("MIC_SIM_CLIP_TOKENIZER", str(official["bpe"]))
@@ -201,8 +201,8 @@ def test_generate_and_evaluate_commands_take_the_official_stack(official, hml, m
     assert rc == 0 and np.load(out / "joints.npy").shape == (1, 20, 22, 3)
     meta = json.loads((out / "meta.json").read_text())
     assert meta["prior_info"]["source"] == "official MDM checkpoint" and meta["prior_info"]["heads"] == 4
+    capsys.readouterr()
     rc = main(["prior", "evaluate", "--data", str(hml), "--prior", f"official:{official['ckpt']}",
-               "--n", "4", "--steps", "2", "--no-speed", "--no-sim", "--threads", "1",
-               "--out", str(tmp_path / "ev")])
-    assert rc == 0 and json.loads((tmp_path / "ev" / "eval.json").read_text())["n"] == 4
+               "--n", "4", "--steps", "2", "--no-speed", "--no-sim", "--threads", "1"])
+    assert rc == 0 and json.loads(capsys.readouterr().out)["n"] == 4  # stats came from --data
     assert main(["generate", "--prompt", "x", "--out", str(out), "--stats", str(hml)]) == 2  # no official
