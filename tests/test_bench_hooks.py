@@ -71,11 +71,16 @@ def test_table2_set_metrics_from_a_real_store(tmp_path):
     store = ResultStore(tmp_path / "run")
     for _, row, arrays in SerialExecutor().run(bench_cell, grid):
         store.write(row, arrays)
-    t2 = build_tables(store, cfg, set_metrics_fn=hooks.bench_set_metrics)["table2"].data
+    table = build_tables(store, cfg, set_metrics_fn=hooks.bench_set_metrics)["table2"]
+    t2 = table.data
     row = t2[t2.method == "mdm"].iloc[0]
     assert row["n"] == 4
     assert np.isfinite([row["fid"], row["diversity"], row["r_prec_top3"]]).all()
     assert 0.0 <= row["r_prec_top3"] <= 1.0
+    # the table says which evaluator produced them: a CSV column and a footnote
+    assert row["evaluator"].startswith("mic-sim's own text-motion evaluator")
+    assert any(n.startswith("FID, Diversity and R-precision computed by mic-sim's own") and "'shipped'" in n
+               for n in table.footnotes), table.footnotes
 
 
 def test_footnotes_describe_the_run_not_the_row_defaults():

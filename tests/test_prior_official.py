@@ -184,6 +184,11 @@ def test_one_id_wires_checkpoint_clip_and_stats(official, hml, monkeypatch):
     xn = prior.sample(["the person walks"], [24], [0], steps=2)
     assert xn.shape == (1, 24, 263) and torch.isfinite(prior.to_joints(xn)).all()
     assert [f.name for f in prior_files(spec)] == ["model000000.pt", "args.json", "Mean.npy", "Std.npy"]
+    from mic_sim.bench.grid import file_fingerprint, prior_fingerprint, stable_hash
+
+    # the bench's cells hash exactly those files (tests/test_bench_inputs.py: a change to any recomputes)
+    files = [[f.name, file_fingerprint(f)] for f in prior_files(spec)]
+    assert prior_fingerprint(spec) == stable_hash(files, 16)
     monkeypatch.setenv("MIC_SIM_PRIOR", spec)
     assert load_prior().info["checkpoint"] == "model000000.pt"
     with pytest.raises(UserError, match="--stats HML_DIR"):

@@ -15,7 +15,9 @@ Only ``bench_cell`` is required; the others are used when present.
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib
+import inspect
 import json
 import os
 import shlex
@@ -110,6 +112,8 @@ def _config_from_args(args) -> BenchConfig:
             protocol=args.protocol,
             prior=args.prior,
             device=args.device,
+            task_data=_task_data_arg(args),
+            evaluator=args.evaluator,
             method_configs=extra.pop("method_configs", {}),
             task_configs=extra.pop("task_configs", {}),
             extra=extra,
@@ -117,6 +121,27 @@ def _config_from_args(args) -> BenchConfig:
         )
     except ValueError as err:
         raise SystemExit(f"bench: {err}") from None
+
+
+def _task_data_arg(args) -> str | None:
+    """--data DIR (a dataset folder: ours or HumanML3D's layout) or --task-data FILE (a frozen JSON) as
+    an absolute path (it enters the cells' config), or None for the shipped task data."""
+    data, frozen = getattr(args, "data", None), getattr(args, "task_data", None)
+    if data and frozen:
+        raise SystemExit("bench: give --data DIR or --task-data FILE, not both")
+    if data:
+        from ..data.humanml3d import is_humanml3d_dir
+
+        p = Path(data)
+        if not (is_humanml3d_dir(p) or (p / "test.npz").is_file()):
+            raise SystemExit(f"bench: --data {data}: not a HumanML3D folder (new_joint_vecs/, texts/, "
+                             "test.txt) nor a `mic-sim data prepare` folder (test.npz)")
+        return os.path.abspath(data)
+    if frozen:
+        if not Path(frozen).is_file():
+            raise SystemExit(f"bench: --task-data {frozen}: no such file")
+        return os.path.abspath(frozen)
+    return None
 
 
 def reports_dir(args, quick: bool = False) -> str:
@@ -190,6 +215,22 @@ def _add_config(p: argparse.ArgumentParser) -> None:
         "--device", default="cpu", help="torch device for the cells (cpu, cuda); part of the config"
     )
     p.add_argument(
+        "--data",
+        default=None,
+        help="draw the tasks' prompts, lengths and HSI-1's head targets from this dataset's test split "
+        "(a HumanML3D folder or a `mic-sim data prepare` folder; as `mic-sim tasks freeze` does) instead "
+        "of the shipped task data; its rows' hash enters every cell's config",
+    )
+    p.add_argument("--task-data", default=None,
+                   help="a task-data JSON from `mic-sim tasks freeze --out FILE` instead of the shipped one")
+    p.add_argument(
+        "--evaluator",
+        default=os.environ.get("MIC_SIM_EVALUATOR", "shipped"),
+        help="text-motion evaluator of Text match and FID / Diversity / R-precision: 'shipped' (ours), "
+        "a checkpoint, or t2m:DIR[,data=HML_DIR] (default: $MIC_SIM_EVALUATOR or 'shipped'); its files' "
+        "hash enters every cell's config",
+    )
+    p.add_argument(
         "--config-json",
         default=None,
         help="JSON object with method_configs / task_configs / extra settings for the cells",
@@ -200,11 +241,14 @@ def _write_reports(args, store: ResultStore, config: BenchConfig, hooks: dict) -
     from .report import write_reports
 
     out = reports_dir(args, config.quick)
+    set_metrics = hooks.get("bench_set_metrics")
+    if set_metrics is not None and "evaluator" in inspect.signature(set_metrics).parameters:
+        set_metrics = functools.partial(set_metrics, evaluator=config.evaluator)  # the run's evaluator
     written = write_reports(
         store,
         config,
         out,
-        set_metrics_fn=hooks.get("bench_set_metrics"),
+        set_metrics_fn=set_metrics,
         method_meta=hooks.get("bench_method_meta"),
         task_meta=hooks.get("bench_task_meta"),
         scene_plot=hooks.get("bench_scene_plot"),
@@ -247,7 +291,10 @@ def cmd_report(args) -> int:
         raise SystemExit(f"bench report: no run at {store.root} (run `mic-sim bench run` first)")
     cfg = dict(manifest["config"])
     cfg["tables"] = tuple(args.tables or cfg["tables"])
-    config = BenchConfig(**cfg)
+    try:
+        config = BenchConfig(**cfg)
+    except ValueError as err:  # e.g. the run's --data folder is gone
+        raise SystemExit(f"bench report: {err}") from None
     _write_reports(args, store, config, hooks)
     return 0
 

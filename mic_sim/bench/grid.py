@@ -10,8 +10,10 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 from dataclasses import asdict, dataclass, field
 from functools import lru_cache
+from pathlib import Path
 from typing import Any
 
 # Canonical task ids (the paper's names) and method ids (stable, file-name safe) with the labels the
@@ -239,20 +241,113 @@ def stable_hash(obj: Any, n: int = 12) -> str:
 def prior_fingerprint(prior: str) -> str:
     """SHA-256 (16 hex) of the prior checkpoint a cell runs with: "shipped" resolves like
     ``load_prior`` does ($MIC_SIM_PRIOR, else the shipped file). It enters every cell's hash, so a
-    retrained or swapped prior recomputes the cells instead of silently reusing old ones."""
-    from pathlib import Path
+    retrained or swapped prior recomputes the cells instead of silently reusing old ones.
+
+    An official id (``official:CKPT,stats=DIR,...``) hashes every file it loads
+    (``mic_sim.prior.official.prior_files``: the checkpoint, its args.json, Mean.npy / Std.npy and a
+    given CLIP file), each by name and content."""
+    import os
 
     if prior in ("shipped", "", None):
         from ..prior.model import default_checkpoint_path
 
-        path = Path(default_checkpoint_path())
-    else:
-        path = Path(prior)
+        prior = os.environ.get("MIC_SIM_PRIOR") or str(default_checkpoint_path())
+    from ..prior.official import OFFICIAL_PREFIX, parse_prior_spec, prior_files
+
+    prior = os.fspath(prior)
+    if prior.startswith(OFFICIAL_PREFIX):
+        checkpoint = Path(parse_prior_spec(prior)[0])
+        if not checkpoint.is_file():
+            return f"unavailable:{checkpoint}"
+        return stable_hash([[f.name, file_fingerprint(f)] for f in prior_files(prior)], 16)
+    return file_fingerprint(Path(prior))
+
+
+def file_fingerprint(path: str | os.PathLike) -> str:
+    """SHA-256 (16 hex) of a file's content (cached by path, size and mtime), or ``unavailable:PATH``."""
+    path = Path(path)
     try:
         st = path.stat()
     except OSError:
         return f"unavailable:{path}"
     return _file_sha(str(path.resolve()), st.st_size, st.st_mtime_ns)
+
+
+def task_data_rows(task: str, task_data: str | None = None) -> list:
+    """The rows (prompts, lengths, targets) a grid task reads from ``task_data``: the shipped JSON when
+    None, a task-data JSON file (``mic-sim tasks freeze --out``), or a dataset folder (ours or a
+    HumanML3D folder), drawn from its test split as ``tasks freeze`` does (``tasks.load_task_data``)."""
+    from .tasks import get_task
+
+    return get_task(task, data=load_task_data_cached(task_data)).rows()
+
+
+def task_data_fingerprint(task: str, task_data: str | None = None) -> str:
+    """Hash (16 hex) of the rows a task reads from its task data (:func:`task_data_rows`). It enters
+    every cell's hash, so cells made on different task data (another --data folder, a re-frozen
+    tasks.json) never mix; HOI-1, whose rows are fixed, gets the same hash whatever the data."""
+    return _rows_hash(task, *_task_data_key(task_data))
+
+
+def load_task_data_cached(task_data: str | None = None) -> dict:
+    """``tasks.load_task_data`` for a task-data id (None, a JSON file or a dataset folder), cached per
+    process while the file (or the folder's split files) are unchanged: a folder is drawn once."""
+    return _load_task_data(*_task_data_key(task_data))
+
+
+def _task_data_key(task_data: str | None) -> tuple[str, bool, tuple]:
+    """(resolved path, is a folder, size / mtime stamp of what a draw reads): the caches' key."""
+    from .tasks import TASK_DATA_FILE
+
+    path = Path(task_data) if task_data else TASK_DATA_FILE
+    if path.is_dir():
+        parts = [path / f"{s}.txt" for s in ("test", "all")] + [path / "test.npz", path / "captions.jsonl"]
+        stamp = tuple((p.name, p.stat().st_size, p.stat().st_mtime_ns) for p in parts if p.is_file())
+    else:
+        st = path.stat() if path.is_file() else None
+        stamp = (st.st_size, st.st_mtime_ns) if st else ()
+    return str(path.resolve()), path.is_dir(), stamp
+
+
+@lru_cache(maxsize=8)
+def _load_task_data(path: str, is_dir: bool, stamp: tuple) -> dict:
+    from .tasks import load_task_data
+
+    return load_task_data(data_dir=path) if is_dir else load_task_data(path=path)
+
+
+@lru_cache(maxsize=64)
+def _rows_hash(task: str, path: str, is_dir: bool, stamp: tuple) -> str:
+    from .tasks import get_task
+
+    return stable_hash(get_task(task, data=_load_task_data(path, is_dir, stamp)).rows(), 16)
+
+
+def evaluator_fingerprint(evaluator: str | None = None) -> str:
+    """Hash (16 hex) of the text-motion evaluator's files: ``shipped`` (or None) is the shipped
+    checkpoint, a path one of ours, ``t2m:DIR[,data=HML_DIR]`` the T2M evaluator's checkpoint, mean /
+    std and GloVe files (and the data folder's Mean / Std and test split list). Every cell's
+    ``text_match`` comes from it, and the set metrics (FID, Diversity, R-precision) of the tables."""
+    if evaluator in (None, "", "shipped"):  # as load_evaluator resolves it: $MIC_SIM_EVALUATOR, else ours
+        from ..metrics.evaluator import EVALUATOR_FILE
+
+        evaluator = os.environ.get("MIC_SIM_EVALUATOR") or str(EVALUATOR_FILE)
+    evaluator = os.fspath(evaluator)
+    if not evaluator.startswith("t2m:"):
+        return file_fingerprint(evaluator)
+    from ..errors import UserError
+    from ..metrics.t2m_evaluator import find_t2m_files, parse_t2m_spec
+
+    root, data = parse_t2m_spec(evaluator)
+    try:
+        found = find_t2m_files(root)
+    except UserError:
+        return f"unavailable:{root}"
+    files = [found["checkpoint"], found["mean"], found["std"]]
+    files += [found["glove"] / f"our_vab_{k}" for k in ("data.npy", "words.pkl", "idx.pkl")]
+    if data is not None:
+        files += [data / n for n in ("Mean.npy", "Std.npy", "test.txt")]
+    return stable_hash([[Path(f).name, file_fingerprint(f)] for f in files], 16)
 
 
 def task_revision(task: str) -> int:
@@ -355,6 +450,10 @@ class BenchConfig:
     protocol: str = "paper"
     prior: str = "shipped"
     device: str = "cpu"
+    # None: the shipped task data; else a task-data JSON or a dataset folder (``--data`` / ``--task-data``)
+    task_data: str | None = None
+    # the text-motion evaluator of text_match and the set metrics ("shipped": $MIC_SIM_EVALUATOR or ours)
+    evaluator: str = "shipped"
     method_configs: dict[str, dict] = field(default_factory=dict)
     task_configs: dict[str, dict] = field(default_factory=dict)
     extra: dict[str, Any] = field(default_factory=dict)
@@ -367,6 +466,8 @@ class BenchConfig:
             unknown = sorted(set(self.samples) - set(TASKS))
             if unknown:
                 raise ValueError(f"samples for unknown task(s) {unknown}; known: {', '.join(TASKS)}")
+        if self.task_data is not None and not Path(self.task_data).exists():
+            raise ValueError(f"task data {self.task_data}: no such file or folder")
         sched = self.simulation_schedule()
         lo, hi = sched["window"]
         if not (0.0 <= lo <= hi <= 1.0) or int(sched["stride"]) < 1:
@@ -461,7 +562,9 @@ class BenchConfig:
         draws its per-sample seeds without replacement), so a cell reads its sample as
         ``task.samples(config["n_samples"], config["seed"])[cell.sample]``. A row that starts from the
         shared warm start carries ``warm_start`` = the warm start's hash and settings, so a changed warm
-        start recomputes its dependents.
+        start recomputes its dependents. Hashed inputs: the prior's files (``prior_sha256``), the check's
+        calibration, the rows the task reads from its task data (``task_data_sha256``; ``task_data`` is
+        None for the shipped JSON) and the evaluator behind ``text_match`` (``evaluator_sha256``).
         """
         out = {
             "task": task,
@@ -473,6 +576,10 @@ class BenchConfig:
             "prior": self.prior,
             "prior_sha256": prior_fingerprint(self.prior),
             "sim_calibration": sim_fingerprint(),
+            "task_data": self.task_data,
+            "task_data_sha256": task_data_fingerprint(task, self.task_data),
+            "evaluator": self.evaluator,
+            "evaluator_sha256": evaluator_fingerprint(self.evaluator),
             "device": self.device,
             "method_config": self.method_config(method),
             "task_config": self.task_configs.get(task, {}),

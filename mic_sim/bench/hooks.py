@@ -46,23 +46,37 @@ _TASK_OPTIONS = ("all_frames", "relaxation", "max_skating", "bar_clearance", "ba
 
 @lru_cache(maxsize=4)
 def _prior(prior_id: str, device: str):
+    """The cell's prior on the run's device (``--device``: the denoiser, and for an official id its
+    CLIP text tower, are loaded there; the simulation check and the metrics stay on the CPU)."""
     from ..prior.model import load_prior
 
-    prior = load_prior(None if prior_id in ("shipped", "", None) else prior_id)
-    return prior.to(device) if hasattr(prior, "to") and device != "cpu" else prior
+    return load_prior(None if prior_id in ("shipped", "", None) else prior_id, device=device)
 
 
 @lru_cache(maxsize=16)
-def _task(task_id: str, options_key: tuple):
+def _task(task_id: str, options_key: tuple, task_data: str | None = None):
+    from .grid import load_task_data_cached
     from .tasks import get_task
 
-    return get_task(_TASK_IDS[task_id], **dict(options_key))
+    data = None if task_data is None else load_task_data_cached(task_data)
+    return get_task(_TASK_IDS[task_id], data=data, **dict(options_key))
 
 
 def _task_for(cfg: dict):
+    """The cell's task with its options, on the run's task data (``cfg["task_data"]``: None for the
+    shipped JSON, else a task-data JSON or a dataset folder, drawn once per process); the rows read
+    must hash to the config's ``task_data_sha256`` (a folder that changed since the run started, or
+    differs on this Ray worker's machine, is an error, not a silent mix)."""
+    from .grid import task_data_fingerprint
+
     tcfg = cfg.get("task_config") or {}
     options = tuple(sorted((k, tcfg[k]) for k in _TASK_OPTIONS if k in tcfg))
-    return _task(cfg["task"], options), tcfg
+    task_data = cfg.get("task_data")
+    want = cfg.get("task_data_sha256")
+    if want is not None and task_data_fingerprint(cfg["task"], task_data) != want:
+        raise RuntimeError(f"{cfg['task']}: the task data {task_data or 'shipped'} here gives rows that "
+                           f"differ from the run's (task_data_sha256 {want}); was it changed or re-frozen?")
+    return _task(cfg["task"], options, task_data), tcfg
 
 
 def cell_samples(cfg: dict):
@@ -125,7 +139,7 @@ def bench_cell(cell) -> dict:
     L = int(sample.length)
     t2 = time.perf_counter()
     travel = float(root_travel(joints, lengths)[0])
-    text_match, text_note = _text_match(joints[0, :L], L, sample.prompt)
+    text_match, text_note = _text_match(joints[0, :L], L, sample.prompt, cfg.get("evaluator"))
     arrays = {
         "joints": joints[0, :L].astype(np.float32),
         "features_norm": out.features_norm[0, :L].astype(np.float32),
@@ -180,11 +194,12 @@ def _warm_start_input(cell) -> tuple[np.ndarray | None, dict]:
     return noise[None], {"warm_start_key": key, "warm_start_sha256": array_digest(noise)}
 
 
-def _text_match(joints: np.ndarray, length: int, prompt: str) -> tuple[float, str | None]:
+def _text_match(joints: np.ndarray, length: int, prompt: str, evaluator: str | None = None
+                ) -> tuple[float, str | None]:
     """Cosine between the evaluator's unit embeddings of the motion and of its prompt (NaN, and why,
     where the evaluator or its sentence encoder is not installed)."""
     try:
-        ev = _evaluator()
+        ev = _evaluator(evaluator)
         motion = ev.embed_joints(joints[None].astype(np.float64), np.array([length]))[0]
         text = ev.embed_text([prompt])[0]
     except (ImportError, FileNotFoundError) as err:
@@ -211,20 +226,24 @@ def _jsonable(obj):
     return obj
 
 
-@lru_cache(maxsize=1)
-def _evaluator():
+@lru_cache(maxsize=2)
+def _evaluator(spec: str | None = None):
+    """The evaluator an id names ("shipped" / None: $MIC_SIM_EVALUATOR, else ours; a checkpoint path;
+    ``t2m:DIR[,data=HML_DIR]``), loaded once per process."""
     from ..metrics.evaluator import load_evaluator
 
-    return load_evaluator()
+    return load_evaluator(None if spec in (None, "", "shipped") else spec)
 
 
-def bench_set_metrics(task, method, rows, load_arrays) -> dict:
+def bench_set_metrics(task, method, rows, load_arrays, evaluator: str | None = None) -> dict:
     """FID (against the evaluator's stored real test-split statistics), Diversity and R-precision top 3
-    over a row's generated motions (Table 2)."""
-    from ..metrics.evaluator import generative_metrics
+    over a row's generated motions (Table 2), and ``evaluator``: the line naming the evaluator that
+    produced them (``mic_sim.metrics.evaluator.evaluator_description``; the tables print it).
+    ``evaluator``: the run's evaluator id (``BenchConfig.evaluator``; the report passes it)."""
+    from ..metrics.evaluator import evaluator_description, generative_metrics
     from ..metrics.t2m import R_PRECISION_BATCH, diversity, r_precision
 
-    ev = _evaluator()
+    ev = _evaluator(evaluator)
     joints, lengths, prompts = [], [], []
     # rows: the store's dataframe, cell info flattened to ``info_<name>`` columns
     for key, length, prompt in zip(rows["key"], rows["info_length"], rows["info_prompt"]):
@@ -240,6 +259,7 @@ def bench_set_metrics(task, method, rows, load_arrays) -> dict:
     text = ev.embed_text(prompts)
     # a set of one motion has no covariance: FID / Diversity / R-precision are undefined (NaN)
     out = {"fid": ev.fid_to_reference(gen, "test") if len(gen) >= 2 else np.nan}
+    out["evaluator"] = evaluator_description(ev)  # after embed_text: the T2M one names its token sources
     if len(gen) >= R_PRECISION_BATCH:
         # FID against the real test split's statistics stored in the evaluator (no dataset needed
         # here); generative_metrics' own FID slot is fed the generated set itself and ignored.

@@ -106,6 +106,7 @@ def aggregate(
                 vals = set_metrics_fn(task, method, ok_sorted, loader) or {}
             for m in SET_METRICS:
                 rec[m] = float(vals[m]) if m in vals and vals[m] is not None else math.nan
+            rec["evaluator"] = str(vals["evaluator"]) if vals.get("evaluator") else None  # who computed them
         out.append(rec)
     return pd.DataFrame(out)
 
@@ -283,6 +284,9 @@ def build_table(
         ]
     if any(m in spec.metrics for m in SET_METRICS) and set_metrics_fn is None:
         note("FID, Diversity and R-precision were not computed (no set-metric function given).")
+    for text in dict.fromkeys(e for e in agg.get("evaluator", []) if isinstance(e, str) and e):
+        note(f"FID, Diversity and R-precision computed by {text}; evaluator id {config.evaluator!r} "
+             "(--evaluator; its files' hash is in every cell's config, and Text match comes from it too).")
     return Table(spec, agg, footnotes)
 
 
