@@ -238,6 +238,7 @@ def test_killed_run_resumes_to_the_same_tables(tmp_path):
     assert analysis.analysis_markdown(rows[0], tm) == analysis.analysis_markdown(rows[1], tm)
 
 
+@pytest.mark.ray  # starts a local Ray: `tox -e ray` (tests/conftest.py); tests/test_bench_ray.py: a cluster
 @pytest.mark.filterwarnings("ignore:Ray local mode unavailable")
 def test_ray_local_mode(tmp_path):
     ray = pytest.importorskip("ray")
@@ -250,7 +251,7 @@ def test_ray_local_mode(tmp_path):
     finally:
         ex.shutdown()
     assert not ray.is_initialized()
-    assert s.computed == 9 and s.errors == 1
+    assert s.computed == 11 and s.errors == 1  # Tables 3-5: 11 HSI-2 rows (with issue #18's two)
     run_bench(cfg, fakes.bench_cell, tmp_path / "ser", executor="serial", progress=False)
     assert tables_equal(
         build_tables(ResultStore(tmp_path / "ray"), cfg), build_tables(ResultStore(tmp_path / "ser"), cfg)
