@@ -116,6 +116,11 @@ def test_prior_training_reads_the_folder_unchanged(hml, tmp_path):
                "--latent-dim", "16", "--layers", "1", "--heads", "2", "--ff-size", "32", "--text-encoder",
                "hash-16", "--ckpt-every", "1", "--threads", "1", "--no-progress", "--eval-every", "0"])
     assert rc == 0 and (out / "prior.pt").is_file()
+    import csv
+
+    with open(out / "loss.csv", newline="") as f:
+        last = list(csv.DictReader(f))[-1]
+    assert float(last["val_loss"]) > 0  # validated on the folder's val split (val.txt; there is no val.npz)
 
 
 def test_hsi1_known_scenario_from_the_folder(hml):

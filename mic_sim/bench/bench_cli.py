@@ -259,6 +259,18 @@ def _write_reports(args, store: ResultStore, config: BenchConfig, hooks: dict) -
     print(f"reports: {len(written)} files in {out}")
 
 
+def _executor_kwargs(args) -> dict | None:
+    """The Ray executor's options: the cluster's address, and a GPU share per cell when the cells run on
+    a GPU (--ray-gpus-per-cell; default 1 with --device cuda, else none: Ray hides GPUs from tasks
+    that ask for none)."""
+    if args.executor != "ray":
+        return None
+    gpus = args.ray_gpus_per_cell
+    if gpus is None:
+        gpus = 1.0 if str(args.device).startswith("cuda") else 0.0
+    return {"address": args.ray_address, "gpus_per_cell": float(gpus)}
+
+
 def cmd_run(args) -> int:
     hooks_name = _hooks_name(args)
     hooks = load_hooks(hooks_name)
@@ -272,7 +284,7 @@ def cmd_run(args) -> int:
         workers=args.workers,
         progress=not args.no_progress,
         retry_errors=args.retry_errors,
-        executor_kwargs={"address": args.ray_address} if args.executor == "ray" else None,
+        executor_kwargs=_executor_kwargs(args),
     )
     print(summary.line())
     if summary.interrupted:
@@ -311,7 +323,11 @@ def register_bench(subparsers) -> None:
         help="process: local spawn pool (default); ray: a Ray cluster (pip install 'mic-sim[ray]')",
     )
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
-    p.add_argument("--ray-address", default=None, help="Ray cluster address (default: start a local Ray)")
+    p.add_argument("--ray-address", default=None,
+                   help="Ray cluster address, e.g. HEAD:6379 (default: start a local Ray)")
+    p.add_argument("--ray-gpus-per-cell", type=float, default=None,
+                   help="with --executor ray: the GPU share each cell asks for (default: 1 with --device "
+                   "cuda, else 0; e.g. 0.25 runs four cells per GPU)")
     p.add_argument("--retry-errors", action="store_true", help="recompute cells stored as errors")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-report", action="store_true", help="only fill the results store")

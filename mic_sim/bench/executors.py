@@ -350,8 +350,10 @@ class ProcessExecutor(Executor):
 class RayExecutor(Executor):
     """Cells as Ray tasks (one CPU each) on a cluster: ``address`` None starts a local Ray.
 
-    ``local_mode=True`` runs tasks in the driver (Ray's old debugging mode); Ray versions that removed
-    it get a local one-node cluster instead (``num_cpus`` workers), which is what the tests then use.
+    ``gpus_per_cell`` > 0 asks Ray for that share of a GPU per cell (cells with ``--device cuda``: Ray
+    hides the GPUs from tasks that ask for none). ``local_mode=True`` runs tasks in the driver (Ray's
+    old debugging mode); Ray versions that removed it get a local one-node cluster instead
+    (``num_cpus`` workers), which is what the tests then use.
     """
 
     name = "ray"
@@ -363,6 +365,7 @@ class RayExecutor(Executor):
         local_mode: bool = False,
         num_cpus: int | None = None,
         init_kwargs: dict | None = None,
+        gpus_per_cell: float = 0.0,
     ):
         try:
             import ray
@@ -393,7 +396,9 @@ class RayExecutor(Executor):
                 )
                 ray.init(address=address, ignore_reinit_error=True, **kwargs)
             self._started = True
-        self._remote = ray.remote(num_cpus=1)(execute_cell)
+        self.gpus_per_cell = float(gpus_per_cell)
+        resources = {"num_gpus": self.gpus_per_cell} if self.gpus_per_cell > 0 else {}
+        self._remote = ray.remote(num_cpus=1, **resources)(execute_cell)
         self._refs: dict = {}
 
     def run(self, fn, cells, prepare=None):

@@ -78,6 +78,7 @@ def register(subparsers) -> None:
     )
     t.add_argument("--threads", type=int, default=2, help="torch.set_num_threads")
     t.add_argument("--bf16", action="store_true", help="bf16 autocast (CPU)")
+    t.add_argument("--device", default="cpu", help="torch device of the model and batches (cpu, cuda)")
     t.add_argument("--no-progress", action="store_true")
     t.set_defaults(func=_train)
 
@@ -105,6 +106,7 @@ def register(subparsers) -> None:
                    "checkpoint (default: $MIC_SIM_PRIOR or the shipped one)")
     _add_official_flags(g)
     g.add_argument("--threads", type=int, default=2)
+    g.add_argument("--device", default="cpu", help="torch device to sample on (cpu, cuda)")
     g.add_argument("--no-plot", action="store_true")
     g.set_defaults(func=_generate)
 
@@ -127,6 +129,7 @@ def _add_official_flags(p) -> None:
 def _train(args: argparse.Namespace) -> int:
     import torch
 
+    from mic_sim.data.humanml3d import is_humanml3d_dir
     from mic_sim.motion.stats import FeatureStats
 
     from .denoiser import DenoiserConfig
@@ -198,11 +201,9 @@ def _train(args: argparse.Namespace) -> int:
     cfg.model["text_dim"] = enc.dim
     stats = emphasised_stats(FeatureStats.load(data_dir / "stats.npz"), cfg.emphasis)
     train = TrainData.from_dir(data_dir, "train", enc, cfg.min_len, cfg.max_len, stats)
-    val = (
-        TrainData.from_dir(data_dir, "val", enc, cfg.min_len, cfg.max_len, stats)
-        if (data_dir / "val.npz").exists()
-        else None
-    )
+    hml_val = is_humanml3d_dir(data_dir) and (data_dir / "val.txt").exists()
+    has_val = (data_dir / "val.npz").exists() or hml_val  # our val.npz, or a HumanML3D folder's val.txt
+    val = TrainData.from_dir(data_dir, "val", enc, cfg.min_len, cfg.max_len, stats) if has_val else None
     manifest = {}
     if (data_dir / "manifest.json").exists():
         m = json.loads((data_dir / "manifest.json").read_text())
@@ -224,7 +225,8 @@ def _train(args: argparse.Namespace) -> int:
         def evaluator(prior):
             return gait_eval(prior)
 
-    trainer = Trainer(cfg, train, out, val, stats=stats, text_encoder=enc, info=info, evaluator=evaluator)
+    trainer = Trainer(cfg, train, out, val, stats=stats, text_encoder=enc, info=info, evaluator=evaluator,
+                      device=args.device)
     trainer.info["source_shares"] = {k: round(v, 4) for k, v in train.source_shares().items()}
     if args.init_from and not args.resume:
         trainer.init_from(args.init_from)
@@ -289,5 +291,6 @@ def _generate(args: argparse.Namespace) -> int:
         prior_path=prior_spec_from_args(args),
         threads=args.threads,
         plot=not args.no_plot,
+        device=args.device,
     )
     return 0

@@ -261,6 +261,7 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--steps", type=int, default=50)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--device", default="cpu", help="torch device to sample on (cpu, cuda)")
     ap.add_argument("--no-speed", action="store_true")
     ap.add_argument("--no-sim", action="store_true", help="skip the simulation check")
 
@@ -279,7 +280,7 @@ def prior_for(args):
         if is_humanml3d_dir(args.data):
             args.stats = args.data
             spec = prior_spec_from_args(args)
-    return load_prior(spec)
+    return load_prior(spec, device=getattr(args, "device", "cpu"))
 
 
 def run(args) -> int:

@@ -27,12 +27,14 @@ def generate(
     threads: int | None = None,
     plot: bool = True,
     prior=None,
+    device="cpu",
 ) -> dict:
     """Sample ``n`` motions per prompt; files in ``out_dir``:
 
     ``joints.npy`` (N, T, 22, 3), ``features.npy`` raw 263-d (N, T, 263), ``results.npy`` (MDM layout:
     dict motion [N, 22, 3, T], text, lengths, num_samples = #prompts, num_repetitions = n; sample
     ``r * #prompts + p`` is repetition r of prompt p, seed ``seed + that index``) and one PNG per sample.
+    ``device``: where the prior is loaded and samples (``cuda``; the noise is drawn on the CPU either way).
     """
     if threads:
         torch.set_num_threads(threads)
@@ -40,7 +42,7 @@ def generate(
         raise ValueError("need at least one prompt and n >= 1")
     if not 1 <= length <= 196:
         raise ValueError(f"length must lie in [1, 196], got {length}")
-    prior = prior or load_prior(prior_path)
+    prior = prior or load_prior(prior_path, device=device)
     texts = [p for _ in range(n) for p in prompts]  # repetition-major like MDM
     seeds = [seed + k for k in range(len(texts))]
     t0 = time.time()
@@ -76,6 +78,7 @@ def generate(
         "guidance": guidance,
         "seeds": seeds,
         "sampling_wall_s": round(wall, 2),
+        "device": str(prior.device),
         "prior_info": prior.info,
     }
     (out / "meta.json").write_text(json.dumps(meta, indent=2, default=str))

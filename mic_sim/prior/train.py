@@ -264,9 +264,15 @@ class Trainer:
         text_encoder: TextEncoder | None = None,
         info: dict | None = None,
         evaluator=None,
+        device="cpu",
     ):
         """``evaluator(prior) -> dict`` (e.g. ``prior.gait_eval.gait_eval``) runs on the EMA prior every
-        ``cfg.eval_every`` steps; its results, keyed by step, are the curve in ``gait_curve.json``."""
+        ``cfg.eval_every`` steps; its results, keyed by step, are the curve in ``gait_curve.json``.
+
+        ``device``: where the model, its EMA, the geometric loss and every batch live (``cuda``). The
+        per-step randomness is still drawn on the CPU and moved, so a step draws the same t, noise and
+        condition mask on every device; on the CPU (the default) nothing moves at all."""
+        self.device = torch.device(device)
         self.cfg, self.data, self.val = cfg, data, val_data
         self.evaluator = evaluator
         data.set_source_weights(cfg.source_weights)
@@ -283,6 +289,8 @@ class Trainer:
             self.model = build_denoiser(mcfg)
         self.ema = build_denoiser(mcfg).eval()
         self.ema.load_state_dict(self.model.state_dict())
+        self.model.to(self.device)
+        self.ema.to(self.device)
         for p in self.ema.parameters():
             p.requires_grad_(False)
         self.opt = torch.optim.AdamW(self.model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
@@ -292,7 +300,7 @@ class Trainer:
                 raise ValueError("geometric losses need the feature stats (mean/std) to decode joints")
             self.geometric = GeometricLoss(
                 stats.mean, stats.std, cfg.foot_contact_weight, cfg.velocity_weight
-            )
+            ).to(self.device)
         self.channel_weights = channel_weights(cfg.group_weights) if cfg.group_weights else None
         self.step = 0
         self.rows: list[dict] = []
@@ -308,13 +316,14 @@ class Trainer:
         t = torch.randint(0, self.diffusion.num_timesteps, (cfg.batch,), generator=g)
         noise = torch.randn(x0.shape, generator=g)
         keep = torch.rand(cfg.batch, generator=g) >= self.model.config.cond_mask_prob
+        x0, lengths, emb, t, noise, keep = (v.to(self.device) for v in (x0, lengths, emb, t, noise, keep))
         for group in self.opt.param_groups:
             group["lr"] = _lr_at(cfg, step)
         self.model.train()
         # dropout draws from the global RNG: fork it so the step is reproducible and nothing leaks
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(_seed_of(cfg.seed, step, 2))
-            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
+            with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=cfg.bf16):
                 loss = self.diffusion.training_loss(
                     lambda xt, tt: self.model(xt, tt, emb, keep, lengths).float(),
                     x0,
@@ -348,6 +357,7 @@ class Trainer:
             t = torch.randint(0, self.diffusion.num_timesteps, (x0.shape[0],), generator=g)
             noise = torch.randn(x0.shape, generator=g)
             keep = torch.ones(x0.shape[0], dtype=torch.bool)
+            x0, lengths, emb, t, noise, keep = (v.to(self.device) for v in (x0, lengths, emb, t, noise, keep))
             losses.append(
                 self.diffusion.training_loss(
                     lambda xt, tt, e=emb, m=keep, n=lengths: self.ema(xt, tt, e, m, n), x0, lengths, t, noise
