@@ -57,6 +57,16 @@ def test_data_option_puts_the_folders_rows_in_the_cells_and_their_hash(hml, tmp_
     assert task_data_fingerprint("HSI-1", str(frozen)) == a["mdm"].config["task_data_sha256"]
     assert task_data_fingerprint("HOI-1", str(hml)) == task_data_fingerprint("HOI-1")
     assert task_data_fingerprint("HSI-3", str(hml)) != task_data_fingerprint("HSI-3")  # the open set
+    # the tables say where the task data came from (the folder's name, no machine path)
+    from mic_sim.bench.grid import TABLES
+    from mic_sim.bench.report import protocol_footnotes
+
+    notes = protocol_footnotes(mine, TABLES["table2"])
+    assert any("drawn from the test split of HumanML3D (--data)" in n for n in notes), notes
+    assert not any(str(hml.parent) in n for n in notes)
+    assert any("tasks_hml.json (--task-data)" in n
+               for n in protocol_footnotes(BenchConfig(task_data=str(frozen)), TABLES["table2"]))
+    assert not any("Task data" in n for n in protocol_footnotes(shipped, TABLES["table2"]))
     with pytest.raises(SystemExit, match="not both"):
         _run_config(["--data", str(hml), "--task-data", str(frozen)])
     with pytest.raises(SystemExit, match="not a HumanML3D folder"):

@@ -177,6 +177,10 @@ def protocol_footnotes(config: BenchConfig, spec: TableSpec) -> list[str]:
         f"Prior: {config.prior} (paper: {PAPER_PROTOCOL['prior']}); absolute numbers are not expected "
         "to match."
     )
+    if config.task_data:  # the folder's / file's name only: reports carry no machine paths
+        name, what = Path(config.task_data).name, "Task data (prompts, lengths, HSI-1's head targets)"
+        notes.append(f"{what}: drawn from the test split of {name} (--data), as `mic-sim tasks freeze` does."
+                     if Path(config.task_data).is_dir() else f"{what}: {name} (--task-data).")
     for task in spec.tasks:
         n, paper_n = config.n_samples(task), PAPER_PROTOCOL["samples"][task]
         if n != paper_n:
