@@ -80,10 +80,12 @@ def per_t_error(prior, xn, emb, ts=(10, 50, 100, 300, 500, 700, 900)) -> dict:
     return out
 
 
-def sdedit(prior, xn, prompts, starts=(5, 10, 20)) -> dict:
+def sdedit_samples(prior, xn, prompts, starts=(5, 10, 20), seed: int = 2) -> dict[int, torch.Tensor]:
+    """``{t0: features_norm}``: ``xn`` noised to the timestep t0 that leaves ``k`` of DDIM-50's steps
+    (for each k in ``starts``) and denoised by the prior's own chain (CFG 2.5)."""
     fn = prior.x0_fn(prior.encode_text(prompts), None, 2.5)
     sched = DDIMScheduler(prior.diffusion, 50, 0.0)
-    g = torch.Generator().manual_seed(2)
+    g = torch.Generator().manual_seed(seed)
     out = {}
     for k in starts:
         i0 = 50 - k
@@ -93,8 +95,15 @@ def sdedit(prior, xn, prompts, starts=(5, 10, 20)) -> dict:
         with torch.no_grad():
             for i in range(i0, 50):
                 x = sched.step(x, i, fn(x, torch.full((len(xn),), int(sched.timesteps[i])))).prev_sample
-        out[f"from_t{t0}"] = {**_gait(prior.to_joints(x).numpy()),
-                              "x0_mse": round(float(((x - xn) ** 2).mean()), 5)}
+        out[t0] = x
+    return out
+
+
+def sdedit(prior, xn, prompts, starts=(5, 10, 20)) -> dict:
+    out = {}
+    for t0, x in sdedit_samples(prior, xn, prompts, starts).items():
+        mse = round(float(((x - xn) ** 2).mean()), 5)
+        out[f"from_t{t0}"] = {**_gait(prior.to_joints(x).numpy()), "x0_mse": mse}
     return out
 
 

@@ -18,13 +18,13 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from prior_diagnosis import sdedit_samples  # the script beside this one (benchmarks/ is on sys.path[0])
 
 from mic_sim.data.dataset import MotionDataset
 from mic_sim.metrics.gait import gait_summary
 from mic_sim.motion.features import decode
 from mic_sim.motion.stats import FeatureStats
 from mic_sim.prior.denoiser import DenoiserConfig
-from mic_sim.prior.sampler import DDIMScheduler
 from mic_sim.prior.text import MiniLMTextEncoder
 from mic_sim.prior.train import TrainConfig, TrainData, Trainer, emphasised_stats
 
@@ -81,17 +81,7 @@ def main(argv=None) -> int:
         res[f"sample_ddim{steps}"] = gait_summary(prior.to_joints(x).numpy(), np.array(lens))
     long = [i for i in range(len(feats)) if lens[i] >= 96][:16]
     x0 = torch.tensor(np.stack([(feats[i][:96] - stats.mean) / stats.std for i in long]), dtype=torch.float32)
-    fn = prior.x0_fn(prior.encode_text([prompts[i] for i in long]), None, 2.5)
-    sched = DDIMScheduler(prior.diffusion, 50, 0.0)
-    g = torch.Generator().manual_seed(0)
-    for k in (5, 10):
-        i0 = 50 - k
-        t0 = int(sched.timesteps[i0])
-        ab = prior.diffusion.alphas_cumprod[t0]
-        x = float(np.sqrt(ab)) * x0 + float(np.sqrt(1 - ab)) * torch.randn(x0.shape, generator=g)
-        with torch.no_grad():
-            for i in range(i0, 50):
-                x = sched.step(x, i, fn(x, torch.full((len(long),), int(sched.timesteps[i])))).prev_sample
+    for t0, x in sdedit_samples(prior, x0, [prompts[i] for i in long], starts=(5, 10), seed=0).items():
         res[f"sdedit_t{t0}"] = gait_summary(prior.to_joints(x).numpy())
     res = json.loads(json.dumps(res, default=float))
     print(json.dumps(res, indent=1))

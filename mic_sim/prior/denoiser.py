@@ -102,6 +102,44 @@ OFFICIAL_MDM_CONFIG = DenoiserConfig(
 )
 
 
+def zero_init(*modules: nn.Module) -> None:
+    """Zero the weight and bias of each module (a residual branch or head that starts switched off)."""
+    for mod in modules:
+        nn.init.zeros_(mod.weight)
+        nn.init.zeros_(mod.bias)
+
+
+def register_skip_buffers(module: nn.Module) -> None:
+    """√ᾱ_t and √(1−ᾱ_t) of the 1000-step cosine schedule as non-persistent buffers (the "skip"
+    parameterisation: x̂0 = √ᾱ_t·x_t + √(1−ᾱ_t)·head)."""
+    from .diffusion import cosine_betas
+
+    ab = torch.as_tensor(np.cumprod(1.0 - cosine_betas(1000)), dtype=torch.float32)
+    module.register_buffer("_sqrt_ab", ab.sqrt(), persistent=False)
+    module.register_buffer("_sqrt_1mab", (1.0 - ab).sqrt(), persistent=False)
+
+
+def checked_inputs(cfg: DenoiserConfig, x_t: torch.Tensor, t, text_emb, cond_mask):
+    """The checks and defaults every denoiser's ``forward`` shares: ``x_t (B, F, nfeats)``, ``t`` a
+    scalar or ``(B,)`` (returned as long ``(B,)``), ``text_emb (B, text_dim)`` (zeros when None: the
+    null condition) multiplied by ``cond_mask`` (B,) when given. Returns ``(t, text_emb)``."""
+    if x_t.ndim != 3 or x_t.shape[-1] != cfg.nfeats:
+        raise ValueError(f"x_t must be (B, F, {cfg.nfeats}), got {tuple(x_t.shape)}")
+    b = x_t.shape[0]
+    t = torch.as_tensor(t, device=x_t.device).long()
+    t = t.expand(b) if t.ndim == 0 else t
+    if t.shape != (b,):
+        raise ValueError(f"t must be a scalar or ({b},), got {tuple(t.shape)}")
+    if text_emb is None:
+        text_emb = torch.zeros(b, cfg.text_dim, device=x_t.device, dtype=x_t.dtype)
+    if text_emb.shape != (b, cfg.text_dim):
+        raise ValueError(f"text_emb must be ({b}, {cfg.text_dim}), got {tuple(text_emb.shape)}")
+    text_emb = text_emb.to(x_t.dtype)
+    if cond_mask is not None:
+        text_emb = text_emb * cond_mask.to(device=x_t.device, dtype=x_t.dtype)[:, None]
+    return t, text_emb
+
+
 def sinusoidal_table(max_len: int, d: int) -> torch.Tensor:
     """pe[pos, 2i] = sin(pos·10000^(−2i/d)), pe[pos, 2i+1] = cos(…), shape (max_len, d)."""
     pos = torch.arange(max_len, dtype=torch.float32)[:, None]
@@ -188,23 +226,15 @@ class Denoiser(nn.Module):
                 raise ValueError(f"temporal_conv must be 0 or an odd kernel size, got {k}")
             self.temporal_in = nn.Conv1d(d, d, k, padding=k // 2, groups=d)
             self.temporal_out = nn.Conv1d(d, d, k, padding=k // 2, groups=d)
-            for conv in (self.temporal_in, self.temporal_out):
-                nn.init.zeros_(conv.weight)
-                nn.init.zeros_(conv.bias)
+            zero_init(self.temporal_in, self.temporal_out)
             if cfg.parameterization == "skip":
                 # Direct per-channel temporal filter of x_t into the correction head, with a gain per
                 # channel from the timestep embedding: lets the head cancel per-frame noise in all
                 # 263 channels, which the d-wide embedding (d < 263) cannot carry. Zero init.
                 self.skip_filter = nn.Conv1d(cfg.nfeats, cfg.nfeats, k, padding=k // 2, groups=cfg.nfeats)
                 self.skip_gain = nn.Linear(d, cfg.nfeats)
-                for mod in (self.skip_filter, self.skip_gain):
-                    nn.init.zeros_(mod.weight)
-                    nn.init.zeros_(mod.bias)
-        from .diffusion import cosine_betas
-
-        ab = torch.as_tensor(np.cumprod(1.0 - cosine_betas(1000)), dtype=torch.float32)
-        self.register_buffer("_sqrt_ab", ab.sqrt(), persistent=False)
-        self.register_buffer("_sqrt_1mab", (1.0 - ab).sqrt(), persistent=False)
+                zero_init(self.skip_filter, self.skip_gain)
+        register_skip_buffers(self)
 
     def forward(
         self,
@@ -215,26 +245,14 @@ class Denoiser(nn.Module):
         lengths: torch.Tensor | None = None,
     ) -> torch.Tensor:
         cfg = self.config
-        if x_t.ndim != 3 or x_t.shape[-1] != cfg.nfeats:
-            raise ValueError(f"x_t must be (B, F, {cfg.nfeats}), got {tuple(x_t.shape)}")
+        t, text_emb = checked_inputs(cfg, x_t, t, text_emb, cond_mask)
         b, f, _ = x_t.shape
         p = cfg.patch
         n_tok = -(-f // p)
         if n_tok + 1 > cfg.max_len:
             raise ValueError(f"{f} frames exceed max_len {cfg.max_len - 1}")
-        t = torch.as_tensor(t, device=x_t.device).long()
-        t = t.expand(b) if t.ndim == 0 else t
-        if t.shape != (b,):
-            raise ValueError(f"t must be a scalar or ({b},), got {tuple(t.shape)}")
         emb = self.embed_timestep(t)
         t_emb = emb
-        if text_emb is None:
-            text_emb = torch.zeros(b, cfg.text_dim, device=x_t.device, dtype=x_t.dtype)
-        if text_emb.shape != (b, cfg.text_dim):
-            raise ValueError(f"text_emb must be ({b}, {cfg.text_dim}), got {tuple(text_emb.shape)}")
-        text_emb = text_emb.to(x_t.dtype)
-        if cond_mask is not None:
-            text_emb = text_emb * cond_mask.to(device=x_t.device, dtype=x_t.dtype)[:, None]
         emb = emb + self.embed_text(text_emb)
         pad = valid = frame_valid = None
         if cfg.mask_frames and lengths is not None:

@@ -28,10 +28,11 @@ Wiener denoiser of unit-variance data.
 
 from __future__ import annotations
 
-import numpy as np
 import torch
 from torch import nn
 from torch.nn import functional as F
+
+from .denoiser import _mha_fastpath, checked_inputs, register_skip_buffers, sinusoidal_table, zero_init
 
 __all__ = ["UNetDenoiser"]
 
@@ -62,9 +63,7 @@ class _ResBlock(nn.Module):
         self.drop = nn.Dropout(dropout)
         self.conv2 = nn.Conv1d(cout, cout, kernel, padding=kernel // 2)
         self.skip = nn.Conv1d(cin, cout, 1) if cin != cout else nn.Identity()
-        for mod in (self.film, self.conv2):  # FiLM starts at scale 1 / shift 0; the block at identity
-            nn.init.zeros_(mod.weight)
-            nn.init.zeros_(mod.bias)
+        zero_init(self.film, self.conv2)  # FiLM starts at scale 1 / shift 0; the block at identity
 
     def forward(self, h: torch.Tensor, cond: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         y = self.norm1(self.conv1(h * mask))
@@ -93,8 +92,6 @@ class UNetDenoiser(nn.Module):
         d = cfg.latent_dim
         if d % 2:
             raise ValueError("latent_dim must be even (sinusoidal timestep table)")
-        from .denoiser import sinusoidal_table
-        from .diffusion import cosine_betas
 
         self.register_buffer("t_table", sinusoidal_table(1000, d), persistent=False)
         self.time_embed = nn.Sequential(nn.Linear(d, d), nn.SiLU(), nn.Linear(d, d))
@@ -131,8 +128,7 @@ class UNetDenoiser(nn.Module):
             )
         self.out_norm = _FrameGroupNorm(_groups(chans[0]), chans[0])
         self.out_conv = nn.Conv1d(chans[0], cfg.nfeats, 1)
-        nn.init.zeros_(self.out_conv.weight)
-        nn.init.zeros_(self.out_conv.bias)
+        zero_init(self.out_conv)
         self.skip_filter = self.skip_gain = None
         if cfg.parameterization == "skip" and cfg.temporal_conv:
             # A direct per-channel temporal filter of x_t into the head, its gain per channel set by
@@ -142,12 +138,8 @@ class UNetDenoiser(nn.Module):
             kf = int(cfg.temporal_conv)
             self.skip_filter = nn.Conv1d(cfg.nfeats, cfg.nfeats, kf, padding=kf // 2, groups=cfg.nfeats)
             self.skip_gain = nn.Linear(d, cfg.nfeats)
-            for mod in (self.skip_filter, self.skip_gain):
-                nn.init.zeros_(mod.weight)
-                nn.init.zeros_(mod.bias)
-        ab = torch.as_tensor(np.cumprod(1.0 - cosine_betas(1000)), dtype=torch.float32)
-        self.register_buffer("_sqrt_ab", ab.sqrt(), persistent=False)
-        self.register_buffer("_sqrt_1mab", (1.0 - ab).sqrt(), persistent=False)
+            zero_init(self.skip_filter, self.skip_gain)
+        register_skip_buffers(self)
         self.levels = len(chans)
 
     def forward(
@@ -159,22 +151,10 @@ class UNetDenoiser(nn.Module):
         lengths: torch.Tensor | None = None,
     ) -> torch.Tensor:
         cfg = self.config
-        if x_t.ndim != 3 or x_t.shape[-1] != cfg.nfeats:
-            raise ValueError(f"x_t must be (B, F, {cfg.nfeats}), got {tuple(x_t.shape)}")
+        t, text_emb = checked_inputs(cfg, x_t, t, text_emb, cond_mask)
         b, f, _ = x_t.shape
         if f > cfg.max_len:
             raise ValueError(f"{f} frames exceed max_len {cfg.max_len}")
-        t = torch.as_tensor(t, device=x_t.device).long()
-        t = t.expand(b) if t.ndim == 0 else t
-        if t.shape != (b,):
-            raise ValueError(f"t must be a scalar or ({b},), got {tuple(t.shape)}")
-        if text_emb is None:
-            text_emb = torch.zeros(b, cfg.text_dim, device=x_t.device, dtype=x_t.dtype)
-        if text_emb.shape != (b, cfg.text_dim):
-            raise ValueError(f"text_emb must be ({b}, {cfg.text_dim}), got {tuple(text_emb.shape)}")
-        text_emb = text_emb.to(x_t.dtype)
-        if cond_mask is not None:
-            text_emb = text_emb * cond_mask.to(device=x_t.device, dtype=x_t.dtype)[:, None]
         t_emb = self.time_embed(self.t_table[t])
         cond = self.cond_act(t_emb + self.embed_text(text_emb))
 
@@ -200,8 +180,6 @@ class UNetDenoiser(nn.Module):
             pos = self.pos_table[torch.arange(h.shape[-1], device=h.device) * stride]
             y = h.transpose(1, 2) + pos[None]
             pad = ~(masks[-1][:, 0] > 0)
-            from .denoiser import _mha_fastpath
-
             with _mha_fastpath(False):
                 y = self.attn(y, src_key_padding_mask=pad)
             h = y.transpose(1, 2) * masks[-1]
