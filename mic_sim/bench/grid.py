@@ -246,8 +246,6 @@ def prior_fingerprint(prior: str) -> str:
     An official id (``official:CKPT,stats=DIR,...``) hashes every file it loads
     (``mic_sim.prior.official.prior_files``: the checkpoint, its args.json, Mean.npy / Std.npy and a
     given CLIP file), each by name and content."""
-    import os
-
     if prior in ("shipped", "", None):
         from ..prior.model import default_checkpoint_path
 
