@@ -98,3 +98,29 @@ def test_rejects_bad_stats_and_weights():
         GeometricLoss(torch.zeros(10), torch.ones(10))
     with pytest.raises(ValueError):
         GeometricLoss(torch.zeros(263), torch.ones(263), foot_weight=-1)
+
+
+def test_bone_term_matches_a_direct_bone_length_error_and_ignores_padding():
+    """L_bone = mean over valid frames and the 21 bones of (bone length of x̂0 − of x0)², against
+    skeleton.bone_lengths on the decoded joints; a rigid motion of a whole frame leaves it at zero."""
+    from mic_sim.motion.skeleton import bone_lengths
+
+    f = _features(2, 24, seed=3)
+    mean, std = torch.zeros(263), torch.ones(263)
+    pred = f + 0.02 * torch.randn(f.shape, generator=torch.Generator().manual_seed(1))
+    mask = frame_mask(torch.tensor([24, 15]), f.shape[1], 2)
+    bone = GeometricLoss(mean, std, 0.0, 0.0, bone_weight=1.0)(pred, f, mask)
+    lp, lg = bone_lengths(decode(pred).numpy())[..., 1:], bone_lengths(decode(f).numpy())[..., 1:]
+    direct = [((lp[b, :n] - lg[b, :n]) ** 2).mean() for b, n in enumerate((24, 15))]
+    np.testing.assert_allclose(bone.numpy(), direct, rtol=1e-4)
+    # padded frames do not count, and the weights scale the term linearly
+    pred_pad = pred.clone()
+    pred_pad[1, 15:] += 5.0
+    assert GeometricLoss(mean, std, 0.0, 0.0, bone_weight=3.0)(pred_pad, f, mask)[1].item() == pytest.approx(
+        3 * direct[1], rel=1e-4
+    )
+    # changed root velocities (heading and ground path: every frame moves rigidly) keep every bone
+    shifted = f.clone()
+    shifted[:, :, FEATURE_SLICES["lin_vel"]] += 0.05
+    shifted[:, :, FEATURE_SLICES["rot_vel"]] += 0.02
+    assert GeometricLoss(mean, std, 0.0, 0.0, bone_weight=1.0)(shifted, f, mask).abs().max().item() < 1e-9

@@ -68,6 +68,9 @@ def register(subparsers) -> None:
                    help="weight of MDM's foot-contact loss on decoded joints, per (m/s)^2 (default 0)")
     t.add_argument("--velocity-weight", type=float, default=0.0,
                    help="weight of MDM's joint-velocity loss on decoded joints, per (m/s)^2 (default 0)")
+    t.add_argument("--bone-weight", type=float, default=0.0,
+                   help="weight of the bone-length loss on decoded joints, per m^2 (default 0; a 3 cm error "
+                        "is 9e-4 m^2)")
     t.add_argument("--init-from", default=None, help="warm start from another run's last.pt (weights only)")
     t.add_argument("--warmup", type=int, default=None, help="LR warm-up steps (default 200)")
     t.add_argument("--text-encoder", default="minilm", help="'minilm' or 'hash-<dim>'")
@@ -186,6 +189,7 @@ def _train(args: argparse.Namespace) -> int:
         cfg.loss_weighting = args.loss_weighting
         cfg.foot_contact_weight = args.foot_contact_weight
         cfg.velocity_weight = args.velocity_weight
+        cfg.bone_weight = args.bone_weight
         if args.warmup is not None:
             cfg.warmup = args.warmup
         cfg.group_weights = _pairs(args.group_weight, "--group-weight")

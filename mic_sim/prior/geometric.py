@@ -1,4 +1,4 @@
-"""MDM's geometric training losses on the decoded joints: foot contact and joint velocity.
+"""Geometric training losses on the decoded joints: MDM's foot contact and joint velocity, and bone length.
 
 MDM (Tevet et al. 2023, §3) adds to the x0 loss
     L_foot = 1/(F-1) Σ_t ‖(FK(x̂0)_{t+1} − FK(x̂0)_t) · f_t‖²   (f_t: ground-truth foot contacts)
@@ -14,6 +14,11 @@ normalised 263-d space a planted foot is a small part of the error, and the worl
 the sum of the root velocity and the ric change, which the x0 loss does not couple. These terms
 measure exactly that sum, in m/s, so their weights read in physical units.
 
+L_bone (not MDM's) = mean over valid frames and the 21 bones of (|J_i − J_parent(i)| of x̂0 − the same of x0)²,
+in m². HumanML3D's decode places every joint from its own ric channels, so nothing but the data keeps
+a bone rigid: our run-10 prior's walks have bone lengths off by 28 % (p95) where real motion is rigid
+(issue #17). MDM's L_pos would also pin bones, but it pins everything else in the frame too.
+
 The diffusion code knows nothing of motion: :meth:`GaussianDiffusion.training_loss` takes this as
 its ``extra`` term, a function of (x̂0, x0, valid-frame mask) returning a per-sample loss.
 """
@@ -23,19 +28,21 @@ from __future__ import annotations
 import torch
 
 from mic_sim.motion.features import FEATURE_SLICES, FOOT_CONTACT_JOINTS, decode
-from mic_sim.motion.skeleton import FPS
+from mic_sim.motion.skeleton import FPS, PARENTS
 
 __all__ = ["GeometricLoss"]
 
 
 class GeometricLoss(torch.nn.Module):
-    """Per-sample ``foot_weight · L_foot + velocity_weight · L_vel`` (m²/s²) for normalised features.
+    """Per-sample ``foot_weight · L_foot + velocity_weight · L_vel`` (m²/s²) ``+ bone_weight · L_bone`` (m²)
+    for normalised features.
 
     ``mean``/``std`` are the feature statistics the model was trained in (x = (f − mean) / std).
     Contacts come from the ground truth's foot channels (HumanML3D labels, 1 = planted).
     """
 
-    def __init__(self, mean, std, foot_weight: float = 1.0, velocity_weight: float = 1.0, fps: float = FPS):
+    def __init__(self, mean, std, foot_weight: float = 1.0, velocity_weight: float = 1.0, fps: float = FPS,
+                 bone_weight: float = 0.0):
         super().__init__()
         self.register_buffer("mean", torch.as_tensor(mean, dtype=torch.float32).reshape(-1))
         self.register_buffer("std", torch.as_tensor(std, dtype=torch.float32).reshape(-1))
@@ -43,8 +50,9 @@ class GeometricLoss(torch.nn.Module):
             raise ValueError(
                 f"feature stats must have 263 entries, got {self.mean.shape[0]}/{self.std.shape[0]}"
             )
-        if foot_weight < 0 or velocity_weight < 0:
+        if foot_weight < 0 or velocity_weight < 0 or bone_weight < 0:
             raise ValueError("geometric loss weights must be >= 0")
+        self.bone_weight = float(bone_weight)
         self.foot_weight, self.velocity_weight, self.fps = (
             float(foot_weight),
             float(velocity_weight),
@@ -52,15 +60,16 @@ class GeometricLoss(torch.nn.Module):
         )
 
     def terms(self, pred: torch.Tensor, x0: torch.Tensor, mask: torch.Tensor) -> dict[str, torch.Tensor]:
-        """Per-sample ``{"foot": (B,), "velocity": (B,)}`` before weighting."""
+        """Per-sample ``{"foot": (B,), "velocity": (B,), "bone": (B,)}`` before weighting."""
         if pred.shape != x0.shape or pred.ndim != 3:
             raise ValueError(
                 f"pred and x0 must both be (B, F, 263), got {tuple(pred.shape)} / {tuple(x0.shape)}"
             )
         f_pred = pred.float() * self.std + self.mean
         f_gt = x0.float() * self.std + self.mean
-        v_pred = torch.diff(decode(f_pred), dim=1) * self.fps  # (B, F-1, 22, 3) m/s
-        v_gt = torch.diff(decode(f_gt), dim=1) * self.fps
+        j_pred, j_gt = decode(f_pred), decode(f_gt)  # (B, F, 22, 3) m
+        v_pred = torch.diff(j_pred, dim=1) * self.fps  # (B, F-1, 22, 3) m/s
+        v_gt = torch.diff(j_gt, dim=1) * self.fps
         m = mask.float()
         trans = m[:, 1:] * m[:, :-1]  # both ends of the transition valid
         n_trans = trans.sum(1).clamp_min(1.0)
@@ -70,8 +79,13 @@ class GeometricLoss(torch.nn.Module):
         feet = list(FOOT_CONTACT_JOINTS)
         foot_v2 = ((v_pred[:, :, feet] - v_gt[:, :, feet]) ** 2).sum(-1)  # (B, F-1, 4)
         foot = (foot_v2 * contact).sum((1, 2)) / (n_trans * len(FOOT_CONTACT_JOINTS))
-        return {"foot": foot, "velocity": vel}
+        child, parent = list(range(1, len(PARENTS))), list(PARENTS[1:])
+        bones_pred = (j_pred[:, :, child] - j_pred[:, :, parent]).norm(dim=-1)  # (B, F, 21)
+        bones_gt = (j_gt[:, :, child] - j_gt[:, :, parent]).norm(dim=-1)
+        bone = (((bones_pred - bones_gt) ** 2).mean(-1) * m).sum(1) / m.sum(1).clamp_min(1.0)
+        return {"foot": foot, "velocity": vel, "bone": bone}
 
     def forward(self, pred: torch.Tensor, x0: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         t = self.terms(pred, x0, mask)
-        return self.foot_weight * t["foot"] + self.velocity_weight * t["velocity"]
+        out = self.foot_weight * t["foot"] + self.velocity_weight * t["velocity"]
+        return out + self.bone_weight * t["bone"] if self.bone_weight > 0 else out

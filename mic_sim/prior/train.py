@@ -51,6 +51,7 @@ class TrainConfig:
     loss_weighting: str = "x0"  # "x0" (MDM) or "v" (x0 MSE / (1 - ab_t); see GaussianDiffusion.training_loss)
     foot_contact_weight: float = 0.0  # MDM's L_foot on decoded joints, (m/s)^2 (prior/geometric.py)
     velocity_weight: float = 0.0  # MDM's L_vel on decoded joints, (m/s)^2
+    bone_weight: float = 0.0  # bone-length error of decoded joints, per m^2 (prior/geometric.py)
     # Clip sampling weight per data source (default 1): a clip of source s is drawn with probability
     # proportional to source_weights.get(s, 1). The crawl / duck / get-up clips are well under 1 % of
     # the minutes, so without oversampling the prior would see them a few times in a whole run.
@@ -295,11 +296,12 @@ class Trainer:
             p.requires_grad_(False)
         self.opt = torch.optim.AdamW(self.model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
         self.geometric = None
-        if cfg.foot_contact_weight > 0 or cfg.velocity_weight > 0:
+        if cfg.foot_contact_weight > 0 or cfg.velocity_weight > 0 or cfg.bone_weight > 0:
             if stats is None:
                 raise ValueError("geometric losses need the feature stats (mean/std) to decode joints")
             self.geometric = GeometricLoss(
-                stats.mean, stats.std, cfg.foot_contact_weight, cfg.velocity_weight
+                stats.mean, stats.std, cfg.foot_contact_weight, cfg.velocity_weight,
+                bone_weight=cfg.bone_weight,
             ).to(self.device)
         self.channel_weights = channel_weights(cfg.group_weights) if cfg.group_weights else None
         self.step = 0
