@@ -71,9 +71,10 @@ _GAIT_PANELS = (
 )
 
 
-def plot_gait_curve(curve: list[dict], path: str | os.PathLike) -> Path:
+def plot_gait_curve(curve: list[dict], path: str | os.PathLike, marks: dict | None = None) -> Path:
     """Gait measures of the EMA prior against training steps, one panel per measure, one line per
-    (DDIM steps, prompt group); the dashed line is the target (issue #17's bar)."""
+    (DDIM steps, prompt group); the dashed line is the target (issue #17's bar). ``marks``
+    ``{step: label}`` draws a vertical line at each step (e.g. where a run continues with another recipe)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -81,7 +82,8 @@ def plot_gait_curve(curve: list[dict], path: str | os.PathLike) -> Path:
 
     steps = [c["step"] for c in curve]
     fig, axes = plt.subplots(1, len(_GAIT_PANELS), figsize=(4 * len(_GAIT_PANELS), 3.4))
-    first = curve[0]["result"]
+    # the union of the entries' samplers (a run resumed with --eval-every changed may add one later)
+    first = max((c["result"] for c in curve), key=len)
     styles = {}
     for i, sk in enumerate(first):
         for j, group in enumerate(g for g in first[sk] if isinstance(first[sk][g], dict)):
@@ -92,6 +94,10 @@ def plot_gait_curve(curve: list[dict], path: str | os.PathLike) -> Path:
             ys = [c["result"].get(sk, {}).get(group, {}).get(key, np.nan) for c in curve]
             ax.plot(steps, ys, marker="o", ms=3, label=f"{group} {sk}", **st)
         ax.axhline(bar, color="k", ls="--", lw=0.8)
+        for step, text in (marks or {}).items():
+            ax.axvline(step, color="0.4", lw=0.8)
+            ax.annotate(text, (step, 1.0), xycoords=("data", "axes fraction"), fontsize=7, color="0.3",
+                        ha="left", va="top", xytext=(3, -3), textcoords="offset points")
         ax.set_title(label, fontsize=10)
         ax.set_xlabel("training step")
         ax.grid(alpha=0.3)
