@@ -8,7 +8,13 @@
    against the noise variance 1 - alpha_bar_t that the identity denoiser would leave;
 3. **sdedit**: real walking clips noised to t and denoised by the prior's own DDIM-50 chain: the
    gait measures of the result show how much noise the low-noise steps leave (t = 80: 5 steps);
-4. **sample**: the gait of samples from noise for the same captions.
+4. **sample**: the gait of samples from noise for the same captions;
+5. **smoothing**: the same samples (DDIM 10 and 50) smoothed in time by a Gaussian of sigma frames
+   on the decoded joints: how much of the gait error is frame-to-frame jitter (smoothing fixes it)
+   and how much is slow (it does not).
+
+``per_t`` also gives ``ric_identity``: the ric error of returning x_t unchanged, so a ratio
+``ric / ric_identity`` near 1 means the denoiser removes none of the noise at that t.
 
 Everything is deterministic (fixed seeds). The prior's own stats (features_norm) are used throughout.
 """
@@ -64,7 +70,7 @@ def noise_sensitivity(feats, std, sigmas=(0.01, 0.02, 0.04, 0.08)) -> dict:
     return out
 
 
-def per_t_error(prior, xn, emb, ts=(10, 50, 100, 300, 500, 700, 900)) -> dict:
+def per_t_error(prior, xn, emb, ts=(2, 10, 20, 50, 100, 200, 300, 500, 700, 900)) -> dict:
     ab = prior.diffusion.alphas_cumprod
     g = torch.Generator().manual_seed(1)
     keep = torch.ones(len(xn), dtype=torch.bool)
@@ -75,8 +81,24 @@ def per_t_error(prior, xn, emb, ts=(10, 50, 100, 300, 500, 700, 900)) -> dict:
         with torch.no_grad():
             x0 = prior.denoiser(xt, torch.full((len(xn),), t), emb, keep)
         e = ((x0 - xn) ** 2).mean((0, 1))
-        out[f"t{t}"] = {"noise_var": round(float(1 - ab[t]), 5),
-                        **{k: round(float(e[s].mean()), 5) for k, s in FEATURE_SLICES.items()}}
+        ident = float(((xt - xn)[..., FEATURE_SLICES["ric"]] ** 2).mean())
+        out[f"t{t}"] = {"noise_var": round(float(1 - ab[t]), 6),
+                        **{k: round(float(e[s].mean()), 6) for k, s in FEATURE_SLICES.items()},
+                        "ric_identity": round(ident, 6),
+                        "ric_over_identity": round(float(e[FEATURE_SLICES["ric"]].mean()) / ident, 3)}
+    return out
+
+
+def smoothing(prior, prompts, rows: int, sigmas=(0.7, 1.0, 1.5), steps=(10, 50)) -> dict:
+    from scipy.ndimage import gaussian_filter1d
+
+    out = {}
+    for n in steps:
+        with torch.no_grad():
+            x = prior.sample(prompts, rows, list(range(len(prompts))), steps=n)
+        j = prior.to_joints(x).numpy().astype(np.float64)
+        smoothed = {f"sigma{s}": _gait(gaussian_filter1d(j, s, axis=1, mode="nearest")) for s in sigmas}
+        out[f"ddim{n}"] = {"raw": _gait(j), **smoothed}
     return out
 
 
@@ -127,6 +149,7 @@ def main(argv=None) -> int:
     with torch.no_grad():
         x = prior.sample(prompts, feats.shape[1], 0, steps=50)
     res["sample_ddim50"] = _gait(prior.to_joints(x).numpy())
+    res["smoothing"] = smoothing(prior, prompts, feats.shape[1])
     print(json.dumps(res, indent=1))
     if args.out:
         with open(args.out, "w") as f:

@@ -21,7 +21,8 @@ class UnconstrainedMDM(Method):
     label = "MDM (Unconstrained)"
     Params = MDMParams
     base_deviations = (
-        "Prior: our MotionPrior (MDM structure) instead of the official humanml_trans_enc_512 checkpoint.",
+        "Prior: our MotionPrior trained on our mocap (see its model card) instead of the official "
+        "humanml_trans_enc_512 checkpoint.",
         "Sampled at max(lengths) frames, not always 196 (frames past a motion's length are padding).",
     )
 

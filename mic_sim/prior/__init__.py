@@ -1,4 +1,5 @@
-"""mic_sim.prior: text-conditioned motion diffusion prior (MDM structure) and the DDIM control seam."""
+"""mic_sim.prior: text-conditioned motion diffusion prior (MDM-structured transformer or 1-D conv
+U-Net) and the DDIM control seam."""
 
 from .denoiser import OFFICIAL_MDM_CONFIG, Denoiser, DenoiserConfig, cfg_x0
 from .diffusion import GaussianDiffusion, cosine_betas, frame_mask

@@ -238,10 +238,14 @@ def markdown(res: dict, prior_info: dict | None = None) -> str:
     lines += ["", "Checks: " + ", ".join(f"{k} {'ok' if v else 'FAILS'}" for k, v in res["checks"].items())]
     tc = (prior_info or {}).get("train_config") or {}
     if tc:
-        keys = ("loss_weighting", "foot_contact_weight", "velocity_weight")
+        keys = ("loss_weighting", "foot_contact_weight", "velocity_weight", "bone_weight", "emphasis",
+                "source_weights")
         done = ""
         if "steps" in prior_info:
             done = f"trained {prior_info['steps']} of {tc.get('steps')} planned steps, "
+        init = prior_info.get("init_from")
+        if isinstance(init, dict) and "step" in init:
+            done += f"starting from the weights of another run at its step {init['step']}, "
         lines += ["", "Prior: " + done + ", ".join(f"{k} {tc[k]}" for k in keys if k in tc)
                   + (f"; model {tc['model']}" if "model" in tc else "")]
     return "\n".join(lines) + "\n"
