@@ -206,3 +206,18 @@ def test_the_installed_command_prints_no_traceback(files, tmp_path):
                            timeout=300, env={**os.environ, "OMP_NUM_THREADS": "1"})
         assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
         assert len(p.stderr.strip().splitlines()) == 1 and p.stdout == "", (p.stdout, p.stderr)
+
+
+def test_task_data_too_small_is_one_line(capsys, tmp_path):
+    """bench run / tasks freeze on a dataset whose test split cannot hold the open-set tasks: the
+    rule (how many walking clips of which length) in one line, exit 2, nothing written."""
+    from hml_fixture import build_clips
+
+    from mic_sim.data.humanml3d import write_humanml3d
+
+    hml = write_humanml3d(tmp_path / "HumanML3D", build_clips(n_test_walks=10))
+    for argv in (["tasks", "freeze", "--data", hml, "--out", tmp_path / "tasks.json"],
+                 ["bench", "run", "--quick", "--tables", "table2", "--data", hml, "--results",
+                  tmp_path / "res", "--out", tmp_path / "rep", "--no-progress"]):
+        assert_one_line(*run(argv, capsys), "need 32 walking-type test clips", "its test split has 1")
+    assert not (tmp_path / "tasks.json").exists() and not (tmp_path / "rep").exists()

@@ -57,6 +57,7 @@ from ..constraints import (
     relax_segment_goal,
     travel_direction,
 )
+from ..errors import UserError
 from ..motion.skeleton import HEAD, MAX_FRAMES, PELVIS
 
 TASK_DATA_DIR = Path(__file__).resolve().parent / "task_data"
@@ -144,7 +145,7 @@ def freeze_task_data(
 
     ds = MotionDataset(data_dir, "test")
     if len(ds) == 0:
-        raise ValueError(f"freeze_task_data: the test split of {data_dir} is empty")
+        raise UserError(f"{data_dir}: its test split is empty; the tasks are drawn from the test split")
     rng = np.random.default_rng(seed)
     hsi1 = []
     order = np.concatenate([rng.permutation(len(ds)) for _ in range(-(-n_hsi1 // len(ds)))])[:n_hsi1]
@@ -170,9 +171,10 @@ def freeze_task_data(
         if ds.lengths[k] >= OPEN_SET_MIN_LENGTH and any(WALK_RE.search(c) for c in ds.captions[k])
     ]
     if len(walking) < OPEN_SET_N:
-        raise ValueError(
-            f"freeze_task_data: only {len(walking)} walking-type test clips with "
-            f"L >= {OPEN_SET_MIN_LENGTH}; need {OPEN_SET_N}"
+        raise UserError(
+            f"{data_dir}: the open-set tasks need {OPEN_SET_N} walking-type test clips (a caption that "
+            f"walks, runs, jogs ...) of at least {OPEN_SET_MIN_LENGTH} frames; its test split has "
+            f"{len(walking)}"
         )
     pick = rng.permutation(walking)[:n_open]
     open_set = []
@@ -231,14 +233,17 @@ def load_task_data(path: str | os.PathLike | None = None, data_dir: str | os.Pat
         return freeze_task_data(data_dir)
     path = Path(path) if path is not None else TASK_DATA_FILE
     if not path.is_file():
-        raise FileNotFoundError(f"task data {path} not found: run `mic-sim tasks freeze --data DATA_DIR`")
+        raise UserError(f"task data {path} not found: run `mic-sim tasks freeze --data DATA_DIR`")
     with open(path, encoding="utf-8") as f:
         data = json.load(f)
     if data.get("version") != TASK_DATA_VERSION:
-        raise ValueError(f"task data {path}: version {data.get('version')} != {TASK_DATA_VERSION}")
+        raise UserError(
+            f"task data {path}: version {data.get('version')}, expected {TASK_DATA_VERSION} "
+            "(re-freeze it with `mic-sim tasks freeze`)"
+        )
     for key in ("hsi1", "open_set"):
         if not data.get(key):
-            raise ValueError(f"task data {path}: no {key!r} rows")
+            raise UserError(f"task data {path}: no {key!r} rows")
     return data
 
 
