@@ -117,3 +117,29 @@ def test_receptive_field_matches_an_impulse_response():
     reach = torch.nonzero(diff > 1e-7).flatten()
     assert int(reach.max() - 64) <= unet_receptive_field(cfg)
     assert int(64 - reach.min()) <= unet_receptive_field(cfg)
+
+
+def test_xt_highpass_acts_on_x0_with_the_same_weights_at_every_t():
+    """xt_highpass: x̂0 gains filter(x_t) · √(1−ᾱ_t) / max(√(1−ᾱ_t), 0.02), i.e. exactly filter(x_t) wherever
+    √(1−ᾱ_t) >= 0.02, whatever t; zero-initialised, so a model with it starts as the one without."""
+    torch.manual_seed(0)
+    plain = _randomise(UNetDenoiser(DenoiserConfig(**SMALL)))
+    hp = UNetDenoiser(DenoiserConfig(**SMALL, xt_highpass=3)).eval()
+    missing, unexpected = hp.load_state_dict(plain.state_dict(), strict=False)
+    assert not unexpected and sorted(missing) == ["hp_filter.bias", "hp_filter.weight", "hp_gain.bias",
+                                                   "hp_gain.weight"]
+    x, emb, lengths = torch.randn(3, 30, 263), torch.randn(3, 16), torch.tensor([30, 30, 30])
+    t = torch.tensor([1, 40, 900])
+    with torch.no_grad():
+        torch.testing.assert_close(hp(x, t, emb, None, lengths), plain(x, t, emb, None, lengths))
+        w = torch.tensor([-0.25, 0.5, -0.25])  # a high-pass (second difference)
+        hp.hp_filter.weight.copy_(w.repeat(263, 1, 1))
+        diff = hp(x, t, emb, None, lengths) - plain(x, t, emb, None, lengths)
+    xp = torch.nn.functional.pad(x.transpose(1, 2), (1, 1))
+    expected = (w[0] * xp[..., :-2] + w[1] * xp[..., 1:-1] + w[2] * xp[..., 2:]).transpose(1, 2)
+    sig = torch.as_tensor(1 - GaussianDiffusion().alphas_cumprod, dtype=torch.float32)[t].sqrt()
+    scale = (sig / sig.clamp_min(0.02))[:, None, None]
+    torch.testing.assert_close(diff, scale * expected, atol=2e-5, rtol=1e-4)
+    assert scale[1:].eq(1.0).all()  # t = 40 and 900: the filter's output itself
+    with pytest.raises(ValueError, match="odd kernel"):
+        UNetDenoiser(DenoiserConfig(**SMALL, xt_highpass=4))

@@ -42,6 +42,8 @@ def register(subparsers) -> None:
                    help="U-Net channels per level, full rate first (default 128 192 256)")
     t.add_argument("--unet-blocks", type=int, default=None, help="U-Net residual blocks per level (2)")
     t.add_argument("--unet-kernel", type=int, default=None, help="U-Net temporal kernel (default 5)")
+    t.add_argument("--xt-highpass", type=int, default=None,
+                   help="U-Net: kernel of a direct x_t filter into x0 scaled by 1/sqrt(1-alpha_bar) (0 off)")
     t.add_argument("--unet-attn-layers", type=int, default=None,
                    help="transformer layers at the U-Net bottleneck (default 2)")
     t.add_argument("--group-weight", action="append", default=[], metavar="GROUP=W",
@@ -169,6 +171,7 @@ def _train(args: argparse.Namespace) -> int:
             ("unet_blocks", args.unet_blocks),
             ("unet_kernel", args.unet_kernel),
             ("unet_attn_layers", args.unet_attn_layers),
+            ("xt_highpass", args.xt_highpass),
         ]:
             if val is not None:
                 mdict[key] = val

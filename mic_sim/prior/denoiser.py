@@ -70,6 +70,12 @@ class DenoiserConfig:
     unet_blocks: int = 2
     unet_kernel: int = 5
     unet_attn_layers: int = 2
+    # U-Net only, with "skip": kernel of a direct per-channel temporal filter of x_t into x̂0 whose
+    # output is divided by √(1−ᾱ_t) (floored at 0.02) before the head's √(1−ᾱ_t) multiplies it back, so the
+    # filter acts on x̂0 with the same weights at every t (gain 1 + Linear(t)). The optimal denoiser at low
+    # noise removes the noise's high-frequency part, a t-independent high-pass of x_t; through the head's
+    # √(1−ᾱ_t) it needs weights of up to 50x, which run 11 never learned (identity for t <= 20). 0 = off.
+    xt_highpass: int = 0
 
     def __post_init__(self):
         if self.arch not in ("transformer", "unet"):

@@ -461,7 +461,8 @@ class Trainer:
         for mod, key in ((self.model, "model"), (self.ema, "ema")):
             missing, unexpected = mod.load_state_dict(ckpt[key], strict=False)
             if unexpected or any(
-                not k.startswith(("temporal_in.", "temporal_out.", "skip_filter.", "skip_gain."))
+                not k.startswith(("temporal_in.", "temporal_out.", "skip_filter.", "skip_gain.", "hp_filter.",
+                                  "hp_gain."))
                 for k in missing
             ):
                 raise ValueError(

@@ -139,6 +139,14 @@ class UNetDenoiser(nn.Module):
             self.skip_filter = nn.Conv1d(cfg.nfeats, cfg.nfeats, kf, padding=kf // 2, groups=cfg.nfeats)
             self.skip_gain = nn.Linear(d, cfg.nfeats)
             zero_init(self.skip_filter, self.skip_gain)
+        self.hp_filter = self.hp_gain = None
+        if cfg.parameterization == "skip" and cfg.xt_highpass:
+            kh = int(cfg.xt_highpass)
+            if kh % 2 == 0:
+                raise ValueError(f"xt_highpass must be 0 or an odd kernel size, got {kh}")
+            self.hp_filter = nn.Conv1d(cfg.nfeats, cfg.nfeats, kh, padding=kh // 2, groups=cfg.nfeats)
+            self.hp_gain = nn.Linear(d, cfg.nfeats)
+            zero_init(self.hp_filter, self.hp_gain)
         register_skip_buffers(self)
         self.levels = len(chans)
 
@@ -195,6 +203,10 @@ class UNetDenoiser(nn.Module):
         if self.skip_filter is not None:
             gain = 1.0 + self.skip_gain(t_emb)[:, None, :]
             out = out + gain * self.skip_filter(x_t.transpose(1, 2) * masks[0]).transpose(1, 2)
+        if self.hp_filter is not None:
+            gain = 1.0 + self.hp_gain(t_emb)[:, None, :]
+            inv_sigma = 1.0 / self._sqrt_1mab[t].clamp_min(0.02)[:, None, None]
+            out = out + gain * inv_sigma * self.hp_filter(x_t.transpose(1, 2) * masks[0]).transpose(1, 2)
         if cfg.parameterization == "skip":
             out = self._sqrt_ab[t][:, None, None] * x_t + self._sqrt_1mab[t][:, None, None] * out
         return out
