@@ -24,3 +24,23 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if item.get_closest_marker("ray") is not None:
             item.add_marker(skip)
+
+
+@pytest.fixture(scope="session")
+def hml(tmp_path_factory):
+    """The HumanML3D-layout fixture folder (tests/hml_fixture.py), written once per session."""
+    from hml_fixture import shared_fixture
+
+    return shared_fixture(tmp_path_factory)
+
+
+@pytest.fixture
+def one_thread():
+    """One torch thread for the test (bit-exact training resumes need a fixed count; tiny tensors only
+    contend on the shared 2-core machine); the session's count is restored afterwards."""
+    import torch
+
+    old = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(old)

@@ -11,7 +11,6 @@ import os
 
 import numpy as np
 import pytest
-from hml_fixture import shared_fixture
 
 from mic_sim.bench import bench_cli
 from mic_sim.bench.grid import (
@@ -22,11 +21,6 @@ from mic_sim.bench.grid import (
     stable_hash,
     task_data_fingerprint,
 )
-
-
-@pytest.fixture(scope="module")
-def hml(tmp_path_factory):
-    return shared_fixture(tmp_path_factory)
 
 
 def _run_config(argv: list[str]) -> BenchConfig:

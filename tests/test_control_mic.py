@@ -17,12 +17,9 @@ PROMPTS, LENGTHS, SEEDS = ["a person walks forward", "a person jumps"], [20, 16]
 CFG = MICConfig(steps=8, num_candidates=4)
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+@pytest.fixture(autouse=True)
+def _one_thread(one_thread):
+    """One torch thread for every test here (conftest.one_thread)."""
 
 
 @pytest.fixture(scope="module")

@@ -88,13 +88,9 @@ def _run(constraints, config=None, eta=1.0, seed=0, n=N):
     return x[:, 0, 0].double().numpy(), ctrl
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _one_thread():
-    """Tiny tensors: extra intra-op threads only contend on the shared 2-core machine."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+@pytest.fixture(autouse=True)
+def _one_thread(one_thread):
+    """One torch thread for every test here (conftest.one_thread)."""
 
 
 @pytest.fixture(scope="module")

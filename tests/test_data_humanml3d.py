@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hml_fixture import shared_fixture
 
 from mic_sim.data import MotionDataset
 from mic_sim.data.humanml3d import (
@@ -22,11 +21,6 @@ from mic_sim.data.humanml3d import (
 from mic_sim.errors import UserError
 from mic_sim.motion.features import decode
 from mic_sim.motion.stats import FeatureStats
-
-
-@pytest.fixture(scope="module")
-def hml(tmp_path_factory):
-    return shared_fixture(tmp_path_factory)
 
 
 def test_written_layout_is_humanml3d(hml):

@@ -12,7 +12,6 @@ import pickle
 import numpy as np
 import pytest
 import torch
-from hml_fixture import shared_fixture
 
 from mic_sim.data import MotionDataset
 from mic_sim.errors import UserError
@@ -43,10 +42,6 @@ def test_official_shapes_and_parameter_counts():
     assert shapes["motion_encoder"]["hidden"] == (2, 1, 1024)
     assert shapes["motion_encoder"]["output_net.0.weight"] == (1024, 2048)
 
-
-@pytest.fixture(scope="module")
-def hml(tmp_path_factory):
-    return shared_fixture(tmp_path_factory)
 
 
 @pytest.fixture(scope="module")

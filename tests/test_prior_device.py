@@ -11,7 +11,6 @@ import argparse
 import numpy as np
 import pytest
 import torch
-from hml_fixture import shared_fixture
 from test_prior_train import TINY, _Stats, tiny_data
 
 from mic_sim.cli import main
@@ -22,11 +21,8 @@ pytestmark = pytest.mark.filterwarnings("ignore:User provided device_type of 'cu
 
 
 @pytest.fixture(autouse=True)
-def _one_thread():
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
+def _one_thread(one_thread):
+    """One torch thread for every test here (conftest.one_thread)."""
 
 
 @pytest.fixture
@@ -55,10 +51,6 @@ def fake_device(monkeypatch):
     monkeypatch.setattr(torch.nn.Module, "to", m_to)
     return moved
 
-
-@pytest.fixture(scope="module")
-def hml(tmp_path_factory):
-    return shared_fixture(tmp_path_factory)
 
 
 def _cfg(**kw):

@@ -16,7 +16,6 @@ import torch
 
 pytest.importorskip("transformers")
 
-from hml_fixture import shared_fixture  # noqa: E402
 from test_prior_clip import MERGES, OpenAIText  # noqa: E402
 
 from mic_sim.errors import UserError  # noqa: E402
@@ -58,10 +57,6 @@ def mdm_state_dict(seed=0, d=D, layers=LAYERS, ff=FF, text=TEXT):
     sd["embed_timestep.sequence_pos_encoder.pe"] = torch.zeros(5000, 1, d)
     return sd
 
-
-@pytest.fixture(scope="module")
-def hml(tmp_path_factory):
-    return shared_fixture(tmp_path_factory)
 
 
 @pytest.fixture(scope="module")

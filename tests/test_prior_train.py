@@ -14,12 +14,8 @@ TINY = DenoiserConfig(latent_dim=16, layers=1, heads=2, ff_size=32, text_dim=8).
 
 
 @pytest.fixture(autouse=True)
-def _one_thread():
-    """Bit-exact resume needs a fixed thread count; restore the session's afterwards."""
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
+def _one_thread(one_thread):
+    """One torch thread for every test here (conftest.one_thread)."""
 
 
 class _Stats:
