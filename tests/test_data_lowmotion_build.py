@@ -16,6 +16,7 @@ import pytest
 from mic_sim.data.build import build_dataset
 from mic_sim.data.captions import LOWMOTION_PHASES, lowmotion_captions, lowmotion_phases, swap_left_right
 from mic_sim.data.process import MIN_FEATURE_ROWS, WINDOW, phase_spans, process_take
+from mic_sim.data.stitch import STITCHES
 from mic_sim.data.sources import load_deepmimic_joints
 from mic_sim.data.splits import split_for, split_of
 
@@ -88,6 +89,10 @@ def test_build_lowmotion_fixtures(built):
     reasons = {Path(s["file"]).name: s["reason"] for s in m["skipped"]}
     assert reasons == {"humanoid3d_broken.txt": reasons["humanoid3d_broken.txt"]}
     assert reasons["humanoid3d_broken.txt"].startswith("DeepMimicError: motion file is not valid JSON")
+    # the fixtures have no get-up clip: every stitch (data/stitch.py) is skipped, naming the missing piece
+    assert m["stitched"] == []
+    assert len(m["stitches_skipped"]) == len(STITCHES)
+    assert all("humanoid3d_getup_facedown/get_up" in s["reason"] for s in m["stitches_skipped"])
     lines = [json.loads(s) for s in (built / "captions.jsonl").read_text().splitlines()]
     by_id = {r["id"]: r for r in lines}
     assert all(r["source"] == "lowmotion" and r["split"] == "train" for r in lines)
@@ -154,4 +159,13 @@ def test_archive_build(tmp_path):
     assert [(Path(s["file"]).name, s["reason"].split(":")[0]) for s in m["skipped"]] == [
         ("127_29.bvh", "ValueError")]
     assert "too short" in m["skipped"][0]["reason"]
+    # every stitch is built from the archive's pieces, each goes from standing to the floor and back up
+    assert [r["take"] for r in m["stitched"]] == [f"lowmotion/stitched/{s.name}" for s in STITCHES]
+    assert m["stitches_skipped"] == []
+    z = np.load(tmp_path / "out" / "train.npz")
+    ids = z["ids"].tolist()
+    for s in STITCHES:
+        k = ids.index(f"lowmotion-stitched/{s.name}/stitch/0000")
+        head = z["joints"][z["offsets"][k]: z["offsets"][k + 1], 15, 1]
+        assert head[0] > 1.5 and head.min() < 0.5 and head[-1] > 1.5, s.name
     assert m["splits"]["train"]["clips"] == 2 * m["totals"]["windows_before_mirroring"]

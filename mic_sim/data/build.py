@@ -29,7 +29,7 @@ from .captions import (
     lowmotion_phases,
     swap_left_right,
 )
-from .process import MIN_FEATURE_ROWS, STRIDE, WINDOW, process_take
+from .process import MIN_FEATURE_ROWS, STRIDE, WINDOW, encode_window, process_take
 from .sources import (
     LOWMOTION,
     classify,
@@ -40,6 +40,7 @@ from .sources import (
     read_cmu_descriptions,
 )
 from .splits import SPLITS, TRAIN_ONLY_SOURCES, split_for
+from .stitch import build_stitches, stitch_captions
 
 MAX_IN_FLIGHT_PER_WORKER = 6
 
@@ -89,6 +90,8 @@ def window_captions(result: dict, phase: str | None, caps: list[str], seed: int,
     """A window's captions: its phase's (lowmotion, seeded per clip and phase) or the take's ``caps``."""
     if phase is None:
         return caps
+    if result.get("stitched"):
+        return stitch_captions(result["stem"], _seed_for(seed, f"{clip_base}#{phase}"))
     return lowmotion_captions(result["stem"], phase, _seed_for(seed, f"{clip_base}#{phase}"))
 
 
@@ -216,12 +219,19 @@ def build_dataset(mocap_dir: str | os.PathLike, out_dir: str | os.PathLike, work
             bar.close()
 
     results.sort(key=lambda r: (r["take"], r["variant"], r["name"]))
+    stitched, stitch_skipped = build_stitches(
+        results, lambda joints, start, phase: [(w.start, w.mirrored, w.joints, w.features, w.phase)
+                                               for w in encode_window(joints, start, phase, mirror)])
+    results.extend(stitched)
     for r in results:
         if not r["ok"]:
             skipped.append({"file": r["name"], "source": r["source"], "reason": r["reason"]})
     skipped.sort(key=lambda s: s["file"])
     manifest = _write(out, [r for r in results if r["ok"]], descriptions, seed, mirror)
     manifest["skipped"] = skipped
+    manifest["stitched"] = [{"take": r["take"], "pieces": r["pieces"], "blend": r["blend"],
+                             "frames": r["frames_20fps"]} for r in stitched]
+    manifest["stitches_skipped"] = stitch_skipped
     manifest["files_submitted"] = dict(submitted)
     for s in skipped:
         manifest["sources"].setdefault(s["source"], {}).setdefault("skipped", 0)
@@ -248,10 +258,13 @@ def _write(out: Path, results: list[dict], descriptions: dict, seed: int, mirror
         rng = _seed_for(seed, clip_base)
         caps = make_captions(r, descriptions, rng)
         st = src_stats[r["source"]]
-        st["files_used"] += 1
-        st["source_minutes"] += r["src_frames"] / r["src_fps"] / 60.0
-        st["take_minutes_20fps"] += r["frames_20fps"] / FPS / 60.0
-        st[f"files_{split}"] += 1
+        if r.get("stitched"):  # synthetic (data/stitch.py): counted apart from the source's files
+            st["stitched_clips"] += 1
+        else:
+            st["files_used"] += 1
+            st["source_minutes"] += r["src_frames"] / r["src_fps"] / 60.0
+            st["take_minutes_20fps"] += r["frames_20fps"] / FPS / 60.0
+            st[f"files_{split}"] += 1
         for start, mirrored, joints, feats, phase in r["windows"]:
             # a phase window's id names its phase: phases of one clip may start on the same frame
             cid = (f"{clip_base}/{start:04d}" if phase is None else f"{clip_base}/{phase}/{start:04d}") + (
@@ -331,6 +344,9 @@ def format_summary(manifest: dict) -> str:
         lines.append(f"  {s}: files used {v.get('files_used', 0)}, skipped {v.get('skipped', 0)}, "
                      f"windows {v.get('windows_original', 0)} (+{v.get('windows_mirrored', 0)} mirrored), "
                      f"{v.get('minutes_original', 0)} min")
+    if manifest.get("stitched") or manifest.get("stitches_skipped"):
+        lines.append(f"  stitched clips (data/stitch.py): {len(manifest.get('stitched', []))}, skipped "
+                     f"{len(manifest.get('stitches_skipped', []))}")
     sk = manifest.get("skipped", [])
     lines.append(f"  skipped files: {len(sk)}")
     reasons = defaultdict(int)

@@ -247,6 +247,11 @@ def _pick(rng: np.random.Generator, seq, k: int):
     return [seq[i] for i in rng.choice(len(seq), size=k, replace=False)]
 
 
+def compose_captions(verbs: tuple[str, ...], rng: np.random.Generator, n: int = 4) -> list[str]:
+    """``n`` captions drawn (by ``rng``) from every subject phrase with every verb phrase of ``verbs``."""
+    return _compose(verbs, rng, n)
+
+
 def _compose(verbs: tuple[str, ...], rng: np.random.Generator, n: int, adverbs: tuple[str, ...] = (),
              adjective: str | None = None) -> list[str]:
     cands = []

@@ -144,6 +144,22 @@ def split_at_glitches(joints: np.ndarray, fps: float, factor: float = 4.0, floor
     return segs
 
 
+def encode_window(canon: np.ndarray, start: int, phase: str | None = None,
+                  mirror: bool = True) -> list[Window]:
+    """A canonical window ``(T, 22, 3)`` (and its mirror) encoded to features; ValueError if non-finite."""
+    canon = np.asarray(canon, dtype=np.float32)
+    variants = [(canon, False)]
+    if mirror:
+        variants.append((mirror_joints(canon).astype(np.float32), True))
+    out = []
+    for jj, m in variants:
+        feats = encode(jj.astype(np.float64), canonical=True)
+        if not np.all(np.isfinite(feats)):
+            raise ValueError("non-finite features")
+        out.append(Window(start, jj, feats.astype(np.float32), m, phase))
+    return out
+
+
 def process_take(joints_m: np.ndarray, fps: float, mirror: bool = True, min_rows: int = MIN_FEATURE_ROWS,
                  phases: list[tuple[float, float | None, str]] | None = None) -> tuple[list[Window], dict]:
     """Source SMPL-22 joints in metres ``(T, 22, 3)`` at ``fps`` -> canonical windows (+ mirrors).
@@ -186,14 +202,7 @@ def process_take(joints_m: np.ndarray, fps: float, mirror: bool = True, min_rows
         retargeted = uniform_skeleton(j20)
         for s, e, name in spans:
             canon = canonicalize(retargeted[s:e]).astype(np.float32)
-            variants = [(canon, False)]
-            if mirror:
-                variants.append((mirror_joints(canon).astype(np.float32), True))
-            for jj, m in variants:
-                feats = encode(jj.astype(np.float64), canonical=True)
-                if not np.all(np.isfinite(feats)):
-                    raise ValueError("non-finite features")
-                out.append(Window(offset + s, jj, feats.astype(np.float32), m, name))
+            out.extend(encode_window(canon, offset + s, name, mirror))
     info = {"frames_20fps": int(sum(frames20)), "repairs": repairs, "trimmed_frames": [head, tail],
             "segments": len(segments)}
     if phases is not None:
