@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from mic_sim.prior.denoiser import Denoiser, DenoiserConfig, build_denoiser
+from mic_sim.prior.denoiser import Denoiser, DenoiserConfig, _mha_fastpath, build_denoiser
 from mic_sim.prior.diffusion import GaussianDiffusion
 from mic_sim.prior.model import MotionPrior
 from mic_sim.prior.text import HashTextEncoder
@@ -143,3 +143,67 @@ def test_xt_highpass_acts_on_x0_with_the_same_weights_at_every_t():
     assert scale[1:].eq(1.0).all()  # t = 40 and 900: the filter's output itself
     with pytest.raises(ValueError, match="odd kernel"):
         UNetDenoiser(DenoiserConfig(**SMALL, xt_highpass=4))
+
+
+def _reference_forward(net: UNetDenoiser, x_t, t, text_emb, lengths):
+    """The U-Net written the plain way, (B, C, T) activations through the nn.Conv1d modules, as the
+    network was before it kept (B, T, C) for speed; the fast forward must compute the same function."""
+    F_ = torch.nn.functional
+    cfg = net.config
+
+    def gn(mod, h):  # per-frame GroupNorm of (B, C, T)
+        b, c, n = h.shape
+        y = F_.group_norm(h.transpose(1, 2).reshape(b * n, c), mod.num_groups, mod.weight, mod.bias, mod.eps)
+        return y.reshape(b, n, c).transpose(1, 2)
+
+    def block(blk, h, cond, mask):
+        y = gn(blk.norm1, blk.conv1(h * mask))
+        scale, shift = blk.film(cond)[:, :, None].chunk(2, dim=1)
+        return blk.skip(h) + blk.conv2(F_.mish(y * (1.0 + scale) + shift) * mask)
+
+    b, f, _ = x_t.shape
+    t_emb = net.time_embed(net.t_table[t])
+    cond = net.cond_act(t_emb + net.embed_text(text_emb))
+    masks = [(torch.arange(f)[None] < lengths[:, None])[:, None, :].float()]
+    for _ in range(net.levels - 1):
+        masks.append(masks[-1][:, :, ::2])
+    xm = x_t.transpose(1, 2) * masks[0]
+    h, skips = net.input_conv(xm), []
+    for lvl in range(net.levels):
+        for blk in net.down_blocks[lvl]:
+            h = block(blk, h, cond, masks[lvl])
+        if lvl < net.levels - 1:
+            skips.append(h)
+            h = net.downsample[lvl](h * masks[lvl])
+    pos = net.pos_table[torch.arange(h.shape[-1]) * 2 ** (net.levels - 1)]
+    with _mha_fastpath(False):  # as the network does: the fused path differs at padded frames
+        h = net.attn(h.transpose(1, 2) + pos[None], src_key_padding_mask=~(masks[-1][:, 0] > 0))
+    h = h.transpose(1, 2)
+    h = h * masks[-1]
+    for k, lvl in enumerate(range(net.levels - 2, -1, -1)):
+        h = F_.interpolate(h, scale_factor=2.0, mode="nearest")[..., : skips[lvl].shape[-1]] * masks[lvl]
+        h = torch.cat([net.upsample[k](h), skips[lvl]], dim=1)
+        for blk in net.up_blocks[k]:
+            h = block(blk, h, cond, masks[lvl])
+    out = net.out_conv(F_.mish(gn(net.out_norm, h)) * masks[0]).transpose(1, 2)
+    if net.skip_filter is not None:
+        out = out + (1.0 + net.skip_gain(t_emb)[:, None, :]) * net.skip_filter(xm).transpose(1, 2)
+    if net.hp_filter is not None:
+        inv_sigma = 1.0 / net._sqrt_1mab[t].clamp_min(0.02)[:, None, None]
+        out = out + (1.0 + net.hp_gain(t_emb)[:, None, :]) * inv_sigma * net.hp_filter(xm).transpose(1, 2)
+    assert cfg.parameterization == "skip"
+    return net._sqrt_ab[t][:, None, None] * x_t + net._sqrt_1mab[t][:, None, None] * out
+
+
+def test_fast_layout_computes_the_reference_function():
+    net = _randomise(UNetDenoiser(DenoiserConfig(**{**SMALL, "temporal_conv": 5, "xt_highpass": 3})), seed=3)
+    g = torch.Generator().manual_seed(1)
+    x = torch.randn(3, 37, 263, generator=g)
+    t = torch.tensor([0, 400, 999])
+    emb = torch.randn(3, 16, generator=g)
+    lengths = torch.tensor([37, 20, 9])
+    with torch.no_grad():
+        got = net(x, t, emb, torch.ones(3, dtype=torch.bool), lengths)  # cond_mask 1 = keep the text
+        want = _reference_forward(net, x, t, emb, lengths)
+    valid = (torch.arange(37)[None] < lengths[:, None])[..., None]
+    torch.testing.assert_close(got * valid, want * valid, rtol=1e-4, atol=1e-4)

@@ -38,13 +38,12 @@ __all__ = ["UNetDenoiser"]
 
 
 class _FrameGroupNorm(nn.GroupNorm):
-    """GroupNorm over channel groups at each frame separately: (B, C, T) in, no statistics over time."""
+    """GroupNorm over channel groups at each frame separately: (B, T, C) in, no statistics over time."""
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        b, c, t = x.shape
-        y = x.transpose(1, 2).reshape(b * t, c)
-        y = F.group_norm(y, self.num_groups, self.weight, self.bias, self.eps)
-        return y.reshape(b, t, c).transpose(1, 2)
+        b, t, c = x.shape  # (B, T, C): the network's layout (see _conv)
+        y = F.group_norm(x.reshape(b * t, c), self.num_groups, self.weight, self.bias, self.eps)
+        return y.reshape(b, t, c)
 
 
 def _groups(c: int) -> int:
@@ -52,6 +51,20 @@ def _groups(c: int) -> int:
         if c % g == 0:
             return g
     return 1
+
+
+def _conv(h: torch.Tensor, conv: nn.Conv1d) -> torch.Tensor:
+    """``conv`` over time of ``h (B, T, C)``, returning ``(B, T', C')``.
+
+    The network keeps activations as (B, T, C): a per-frame GroupNorm is then a free reshape (no
+    transposed copies), and the view (B, C, 1, T) of such a tensor is channels-last, which oneDNN's
+    convolutions take without a reorder. The whole forward is 1.2x faster than the (B, C, T) Conv1d one
+    at 32 x 196 frames on one thread (``benchmarks/bench_unet_layout.py``), with the same weights.
+    """
+    w = conv.weight.unsqueeze(2)
+    y = F.conv2d(h.transpose(1, 2).unsqueeze(2), w, conv.bias, stride=(1, conv.stride[0]),
+                 padding=(0, conv.padding[0]), groups=conv.groups)
+    return y.squeeze(2).transpose(1, 2)
 
 
 class _ResBlock(nn.Module):
@@ -66,10 +79,12 @@ class _ResBlock(nn.Module):
         zero_init(self.film, self.conv2)  # FiLM starts at scale 1 / shift 0; the block at identity
 
     def forward(self, h: torch.Tensor, cond: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-        y = self.norm1(self.conv1(h * mask))
-        scale, shift = self.film(cond)[:, :, None].chunk(2, dim=1)
+        """``h (B, T, C)``, ``cond (B, D)``, ``mask (B, T, 1)``."""
+        y = self.norm1(_conv(h * mask, self.conv1))
+        scale, shift = self.film(cond)[:, None, :].chunk(2, dim=2)
         y = self.drop(F.mish(y * (1.0 + scale) + shift))
-        return self.skip(h) + self.conv2(y * mask)
+        skip = h if isinstance(self.skip, nn.Identity) else _conv(h, self.skip)
+        return skip + _conv(y * mask, self.conv2)
 
 
 class UNetDenoiser(nn.Module):
@@ -171,42 +186,42 @@ class UNetDenoiser(nn.Module):
             valid = torch.arange(f, device=x_t.device)[None] < lengths[:, None]
         else:
             valid = torch.ones(b, f, dtype=torch.bool, device=x_t.device)
-        masks = [valid[:, None, :].to(x_t.dtype)]
+        # activations are (B, T, C) throughout (see _conv); masks (B, T, 1) per level
+        masks = [valid[:, :, None].to(x_t.dtype)]
         for _ in range(self.levels - 1):
-            masks.append(masks[-1][:, :, ::2])
+            masks.append(masks[-1][:, ::2])
 
-        h = self.input_conv(x_t.transpose(1, 2) * masks[0])
+        xm = x_t * masks[0]
+        h = _conv(xm, self.input_conv)
         skips = []
         for lvl in range(self.levels):
             for block in self.down_blocks[lvl]:
                 h = block(h, cond, masks[lvl])
             if lvl < self.levels - 1:
                 skips.append(h)
-                h = self.downsample[lvl](h * masks[lvl])
+                h = _conv(h * masks[lvl], self.downsample[lvl])
         if self.attn is not None:
             stride = 2 ** (self.levels - 1)
-            pos = self.pos_table[torch.arange(h.shape[-1], device=h.device) * stride]
-            y = h.transpose(1, 2) + pos[None]
-            pad = ~(masks[-1][:, 0] > 0)
+            pos = self.pos_table[torch.arange(h.shape[1], device=h.device) * stride]
+            pad = ~(masks[-1][:, :, 0] > 0)
             with _mha_fastpath(False):
-                y = self.attn(y, src_key_padding_mask=pad)
-            h = y.transpose(1, 2) * masks[-1]
+                h = self.attn(h + pos[None], src_key_padding_mask=pad) * masks[-1]
         for k, lvl in enumerate(range(self.levels - 2, -1, -1)):
             skip = skips[lvl]
             # masked again at the finer rate: nearest-neighbour copies the last valid coarse frame
             # one fine frame past the motion's end, where an unpadded motion has the conv's zeros
-            h = F.interpolate(h, scale_factor=2.0, mode="nearest")[..., : skip.shape[-1]] * masks[lvl]
-            h = torch.cat([self.upsample[k](h), skip], dim=1)
+            h = h.repeat_interleave(2, dim=1)[:, : skip.shape[1]] * masks[lvl]
+            h = torch.cat([_conv(h, self.upsample[k]), skip], dim=2)
             for block in self.up_blocks[k]:
                 h = block(h, cond, masks[lvl])
-        out = self.out_conv(F.mish(self.out_norm(h)) * masks[0]).transpose(1, 2)
+        out = F.linear(F.mish(self.out_norm(h)) * masks[0], self.out_conv.weight[:, :, 0], self.out_conv.bias)
         if self.skip_filter is not None:
             gain = 1.0 + self.skip_gain(t_emb)[:, None, :]
-            out = out + gain * self.skip_filter(x_t.transpose(1, 2) * masks[0]).transpose(1, 2)
+            out = out + gain * _conv(xm, self.skip_filter)
         if self.hp_filter is not None:
             gain = 1.0 + self.hp_gain(t_emb)[:, None, :]
             inv_sigma = 1.0 / self._sqrt_1mab[t].clamp_min(0.02)[:, None, None]
-            out = out + gain * inv_sigma * self.hp_filter(x_t.transpose(1, 2) * masks[0]).transpose(1, 2)
+            out = out + gain * inv_sigma * _conv(xm, self.hp_filter)
         if cfg.parameterization == "skip":
             out = self._sqrt_ab[t][:, None, None] * x_t + self._sqrt_1mab[t][:, None, None] * out
         return out
