@@ -67,6 +67,10 @@ def test_config_hash_separates_configs():
     b = {c.method: c.config_hash for c in build_grid(small(method_configs={"mic": {"M": 8}}))}
     assert a["mic"] != b["mic"] and a["baseline_a"] == b["baseline_a"]
     assert {c.config_hash for c in build_grid(small(quick=True))}.isdisjoint(a.values())
+    # the DDIM timestep spacing changes every sample, so it separates every cell
+    assert {c.config_hash for c in build_grid(small(spacing="leading"))}.isdisjoint(a.values())
+    with pytest.raises(ValueError, match="spacing"):
+        small(spacing="linear")
 
 
 def test_error_cell_is_recorded_and_run_continues(tmp_path):

@@ -47,6 +47,28 @@ def test_respacing():
         space_timesteps(1000, "foo")
 
 
+def test_trailing_respacing_starts_at_the_last_timestep(diff):
+    # Lin et al. 2024 Table 2: trailing = round(T - k T / N) - 1
+    assert space_timesteps(1000, "ddim10", "trailing") == list(range(99, 1000, 100))
+    assert space_timesteps(1000, 50, "trailing") == list(range(19, 1000, 20))
+    assert space_timesteps(1000, 3, "trailing") == [332, 666, 999]
+    assert space_timesteps(1000, 1000, "trailing") == list(range(1000))
+    assert space_timesteps(1000, 1, "trailing") == [999]
+    with pytest.raises(ValueError, match="spacing"):
+        space_timesteps(1000, 10, "linear")
+    s = DDIMScheduler(diff, 10, spacing="trailing")
+    assert int(s.timesteps[0]) == 999 and int(s.timesteps[-1]) == 99
+    # zero terminal SNR: the first step sees pure noise, as x_T is; the step stays finite
+    assert s.alpha_bars[0] < 1e-6 and s.alpha_bars_prev[-1] == 1.0
+    x = torch.randn(2, 5, 3)
+    out = s.step(x, 0, torch.zeros_like(x))
+    assert torch.isfinite(out.prev_sample).all()
+    torch.testing.assert_close(out.eps, x / math.sqrt(1 - s.alpha_bars[0]))
+    # leading (MDM's respacing) starts at t = 900, where sqrt(alpha_bar) is still 0.15
+    lead = DDIMScheduler(diff, 10)
+    assert int(lead.timesteps[0]) == 900 and math.sqrt(lead.alpha_bars[0]) == pytest.approx(0.1537, abs=1e-3)
+
+
 def test_respaced_first_alpha_bar(diff):
     for n, ref in [("ddim10", 0.02362), (50, 8.77e-4), (100, 1.97e-4)]:
         s = DDIMScheduler(diff, n)

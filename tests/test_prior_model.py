@@ -355,3 +355,10 @@ def test_shipped_checkpoints_load_and_default_is_run11(monkeypatch):
     for prior in (default, run7, run9):
         x = prior.sample(["a person walks forward."], [40], [0], steps=4)
         assert torch.isfinite(x).all()
+        assert prior.spacing == "trailing"  # our priors' DDIM timestep spacing (sampler.space_timesteps)
+    lead = default.sample(["a person walks forward."], [40], [0], steps=4, spacing="leading")
+    assert not torch.allclose(lead, default.sample(["a person walks forward."], [40], [0], steps=4))
+    from mic_sim.bench.hooks import _prior
+
+    assert _prior("shipped", "cpu", "leading").spacing == "leading"  # bench --spacing
+    assert _prior("shipped", "cpu").spacing == "trailing"

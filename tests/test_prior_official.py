@@ -87,6 +87,7 @@ def test_heads_are_recorded_and_a_contradiction_fails(official):
     assert config.heads == 4
     prior = load_official_mdm(sd, HashTextEncoder(TEXT))
     assert prior.info["heads"] == 4 and prior.info["heads_source"].startswith("assumed")
+    assert prior.spacing == "leading"  # MDM's own respacing, to reproduce the official model
     prior = load_official_mdm(official["ckpt"], HashTextEncoder(TEXT))  # args.json beside it
     assert prior.info["args_json"] and "args.json" in prior.info["heads_source"]
     assert prior.info["checkpoint"] == "model000000.pt"

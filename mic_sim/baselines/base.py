@@ -231,7 +231,8 @@ class Chain:
         texts = [text_override] * self.n if text_override is not None else self.prompts
         with torch.no_grad():
             self.emb = prior.encode_text(texts)
-        self.scheduler = DDIMScheduler(prior.diffusion, steps, eta)
+        # the prior's own timestep spacing (MotionPrior.spacing; MDM's leading one for other objects)
+        self.scheduler = DDIMScheduler(prior.diffusion, steps, eta, getattr(prior, "spacing", "leading"))
         self.guidance = guidance
         raw_fn = prior.x0_fn(self.emb, self.len_t if prior.config.mask_frames else None, guidance)
 

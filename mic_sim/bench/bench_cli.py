@@ -111,6 +111,7 @@ def _config_from_args(args) -> BenchConfig:
             quick=args.quick,
             protocol=args.protocol,
             prior=args.prior,
+            spacing=getattr(args, "spacing", "prior"),
             device=args.device,
             task_data=_task_data_arg(args),
             evaluator=args.evaluator,
@@ -199,6 +200,9 @@ def _add_config(p: argparse.ArgumentParser) -> None:
     p.add_argument("--samples", type=_samples, default=None,
                    help="motions per task: N, or TASK=N,... (default: the protocol's)")
     p.add_argument("--steps", type=int, default=None, help="DDIM steps (default: the protocol's; quick: 10)")
+    p.add_argument("--spacing", choices=("prior", "leading", "trailing"), default="prior",
+                   help="DDIM timestep spacing: the prior's own (default; trailing for ours, MDM's leading "
+                   "for official:), or one for every row; part of the cells' config")
     p.add_argument("--sim-stride", type=int, default=None,
                    help="MIC's rows and Baselines B-D query the simulation criterion on every k-th DDIM step "
                    "(default: the protocol's; cpu: 3, paper: 1)")

@@ -447,6 +447,9 @@ class BenchConfig:
     quick_steps: int = 10
     protocol: str = "paper"
     prior: str = "shipped"
+    # DDIM timestep spacing: "prior" = the prior's own (trailing for ours, MDM's leading for the official
+    # stack; mic_sim.prior.sampler.space_timesteps), or "leading" / "trailing" for every row
+    spacing: str = "prior"
     device: str = "cpu"
     # None: the shipped task data; else a task-data JSON or a dataset folder (``--data`` / ``--task-data``)
     task_data: str | None = None
@@ -460,6 +463,8 @@ class BenchConfig:
     def __post_init__(self):
         if self.protocol not in PROTOCOLS:
             raise ValueError(f"unknown protocol {self.protocol!r}; known: {sorted(PROTOCOLS)}")
+        if self.spacing not in ("prior", "leading", "trailing"):
+            raise ValueError(f"spacing must be prior, leading or trailing, got {self.spacing!r}")
         if isinstance(self.samples, dict):
             unknown = sorted(set(self.samples) - set(TASKS))
             if unknown:
@@ -573,6 +578,7 @@ class BenchConfig:
             "quick": bool(self.quick),
             "prior": self.prior,
             "prior_sha256": prior_fingerprint(self.prior),
+            "spacing": self.spacing,
             "sim_calibration": sim_fingerprint(),
             "task_data": self.task_data,
             "task_data_sha256": task_data_fingerprint(task, self.task_data),

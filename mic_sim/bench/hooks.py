@@ -45,12 +45,16 @@ _TASK_OPTIONS = ("all_frames", "relaxation", "max_skating", "bar_clearance", "ba
 
 
 @lru_cache(maxsize=4)
-def _prior(prior_id: str, device: str):
+def _prior(prior_id: str, device: str, spacing: str = "prior"):
     """The cell's prior on the run's device (``--device``: the denoiser, and for an official id its
-    CLIP text tower, are loaded there; the simulation check and the metrics stay on the CPU)."""
+    CLIP text tower, are loaded there; the simulation check and the metrics stay on the CPU), with the
+    run's DDIM timestep spacing (``--spacing``; "prior" keeps the prior's own)."""
     from ..prior.model import load_prior
 
-    return load_prior(None if prior_id in ("shipped", "", None) else prior_id, device=device)
+    prior = load_prior(None if prior_id in ("shipped", "", None) else prior_id, device=device)
+    if spacing != "prior":
+        prior.spacing = spacing
+    return prior
 
 
 @lru_cache(maxsize=16)
@@ -117,7 +121,7 @@ def bench_cell(cell) -> dict:
     cfg = cell.config
     task, samples = cell_samples(cfg)
     sample = samples[cell.sample]
-    prior = _prior(cfg.get("prior", "shipped"), cfg.get("device", "cpu"))
+    prior = _prior(cfg.get("prior", "shipped"), cfg.get("device", "cpu"), cfg.get("spacing", "prior"))
     method = get_method(cell.method, **_method_overrides(cfg, cell.method, task.name))
 
     init_noise, ws_info = _warm_start_input(cell)

@@ -105,6 +105,9 @@ def register(subparsers) -> None:
     g.add_argument("--length", type=int, default=120, help="feature rows = frames at 20 fps (<= 196)")
     g.add_argument("--steps", type=int, default=50, help="DDIM steps")
     g.add_argument("--eta", type=float, default=0.0)
+    g.add_argument("--spacing", choices=("leading", "trailing"), default=None,
+                   help="DDIM timestep spacing (default: the prior's: trailing for ours, leading for "
+                   "official MDM)")
     g.add_argument("--guidance", type=float, default=2.5)
     g.add_argument("--seed", type=int, default=0)
     g.add_argument("--prior", default=None, help="checkpoint, or official:CKPT for an official MDM "
@@ -293,6 +296,7 @@ def _generate(args: argparse.Namespace) -> int:
         length=args.length,
         steps=args.steps,
         eta=args.eta,
+        spacing=args.spacing,
         guidance=args.guidance,
         seed=args.seed,
         prior_path=prior_spec_from_args(args),

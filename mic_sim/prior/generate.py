@@ -28,6 +28,7 @@ def generate(
     plot: bool = True,
     prior=None,
     device="cpu",
+    spacing: str | None = None,
 ) -> dict:
     """Sample ``n`` motions per prompt; files in ``out_dir``:
 
@@ -35,6 +36,7 @@ def generate(
     dict motion [N, 22, 3, T], text, lengths, num_samples = #prompts, num_repetitions = n; sample
     ``r * #prompts + p`` is repetition r of prompt p, seed ``seed + that index``) and one PNG per sample.
     ``device``: where the prior is loaded and samples (``cuda``; the noise is drawn on the CPU either way).
+    ``spacing``: DDIM timestep spacing (None: the prior's own, ``MotionPrior.spacing``).
     """
     if threads:
         torch.set_num_threads(threads)
@@ -47,7 +49,8 @@ def generate(
     seeds = [seed + k for k in range(len(texts))]
     t0 = time.time()
     with torch.no_grad():
-        xn = prior.sample(texts, [length] * len(texts), seeds, steps=steps, eta=eta, guidance=guidance)
+        xn = prior.sample(texts, [length] * len(texts), seeds, steps=steps, eta=eta, guidance=guidance,
+                          spacing=spacing)
         feats = prior.to_features(xn)
         joints = prior.to_joints(xn).cpu().numpy().astype(np.float32)
     wall = time.time() - t0
@@ -75,6 +78,7 @@ def generate(
         "length": length,
         "steps": steps,
         "eta": eta,
+        "spacing": spacing or prior.spacing,
         "guidance": guidance,
         "seeds": seeds,
         "sampling_wall_s": round(wall, 2),

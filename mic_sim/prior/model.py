@@ -15,7 +15,7 @@ from mic_sim.errors import UserError
 
 from .denoiser import Denoiser, DenoiserConfig, build_denoiser, cfg_x0
 from .diffusion import GaussianDiffusion
-from .sampler import DDIMScheduler, sample_loop
+from .sampler import SPACINGS, DDIMScheduler, sample_loop
 from .text import TextEncoder, get_text_encoder
 
 __all__ = [
@@ -28,6 +28,9 @@ __all__ = [
 ]
 
 CHECKPOINT_FORMAT = "mic_sim.prior/v1"
+# Our priors sample with trailing timesteps: MDM's leading respacing starts 10-step DDIM at t = 900 with
+# pure noise, and their 10-step walks were 3x slower than their 50-step ones (sampler.space_timesteps).
+DEFAULT_SPACING = "trailing"
 CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"
 
 
@@ -65,6 +68,7 @@ class MotionPrior:
         diffusion: GaussianDiffusion | None = None,
         stats=None,
         info: dict | None = None,
+        spacing: str | None = None,
     ):
         if text_encoder.dim != denoiser.config.text_dim:
             raise ValueError(
@@ -76,6 +80,11 @@ class MotionPrior:
         self.mean, self.std = _stats_arrays(stats)
         self.info = dict(info or {})
         self.max_chunk = 512  # rows per denoiser call; larger candidate batches are split
+        # DDIM timestep spacing of every sampler built on this prior (``sampler.space_timesteps``):
+        # "trailing" for ours, "leading" (MDM's respacing) for the official MDM stack
+        self.spacing = spacing or self.info.get("spacing") or DEFAULT_SPACING
+        if self.spacing not in SPACINGS:
+            raise ValueError(f"spacing must be one of {SPACINGS}, got {self.spacing!r}")
 
     # -- basics -------------------------------------------------------------------------------
     @property
@@ -131,6 +140,10 @@ class MotionPrior:
         return fn
 
     # -- sampling -----------------------------------------------------------------------------
+    def scheduler(self, steps: int | str = 50, eta: float = 0.0, spacing: str | None = None) -> DDIMScheduler:
+        """The DDIM scheduler of this prior (``spacing`` None: the prior's, ``self.spacing``)."""
+        return DDIMScheduler(self.diffusion, steps, eta, spacing or self.spacing)
+
     def sample(
         self,
         prompts: Sequence[str] | str,
@@ -142,6 +155,7 @@ class MotionPrior:
         controller=None,
         init_noise: torch.Tensor | None = None,
         grad: bool = False,
+        spacing: str | None = None,
     ) -> torch.Tensor:
         """DDIM sample features_norm ``(N, F, 263)``, F = max(lengths).
 
@@ -182,7 +196,7 @@ class MotionPrior:
         with torch.no_grad():
             emb = self.encode_text(prompts)
         gens = [torch.Generator().manual_seed(s) for s in seeds]
-        sched = DDIMScheduler(self.diffusion, steps, eta)
+        sched = self.scheduler(steps, eta, spacing)
         fn = self.x0_fn(emb, len_t if self.config.mask_frames else None, g)
         return sample_loop(
             fn,
@@ -473,4 +487,5 @@ def load_official_mdm(
         "ema": bool(use_avg and isinstance(sd, dict) and isinstance(sd.get("model_avg"), dict)),
         "text_encoder": getattr(text_encoder, "name", type(text_encoder).__name__),
     }
-    return MotionPrior(den, text_encoder, GaussianDiffusion(steps), stats, info).to(device)
+    # MDM samples with guided-diffusion's (leading) respacing: keep it, to reproduce the official model
+    return MotionPrior(den, text_encoder, GaussianDiffusion(steps), stats, info, spacing="leading").to(device)

@@ -29,6 +29,7 @@ import torch
 from .diffusion import GaussianDiffusion
 
 __all__ = [
+    "SPACINGS",
     "space_timesteps",
     "draw_noise",
     "StepOutput",
@@ -42,16 +43,29 @@ GeneratorLike = torch.Generator | Sequence[torch.Generator] | None
 X0Fn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
 
 
-def space_timesteps(num_timesteps: int, steps: int | str) -> list[int]:
-    """Kept original timesteps (ascending) for a respaced schedule (MDM/guided-diffusion `respace.py`).
+SPACINGS = ("leading", "trailing")
 
-    ``"ddimN"``: the first integer stride i with ``len(range(0, T, i)) == N`` (ddim50 -> 0, 20, …, 980).
-    An int N uses the same stride rule when one exists, else N evenly rounded steps from 0 to T−1.
+
+def space_timesteps(num_timesteps: int, steps: int | str, spacing: str = "leading") -> list[int]:
+    """Kept original timesteps (ascending) for a respaced schedule.
+
+    ``spacing="leading"`` is MDM's / guided-diffusion's `respace.py`: ``"ddimN"`` takes the first integer
+    stride i with ``len(range(0, T, i)) == N`` (ddim10 -> 0, 100, ..., 900); an int N uses the same stride
+    rule when one exists, else N evenly rounded steps from 0 to T-1. Its first step is t = 900 at N = 10,
+    where a cosine schedule still has sqrt(alpha_bar) = 0.15 of signal that pure-noise x_T lacks: the
+    first x0 estimate is pulled to the data mean, and our priors' 10-step walks came out at a third of
+    their 50-step speed (docs/ARCHITECTURE.md, "Timestep spacing").
+    ``spacing="trailing"`` (Lin et al. 2024, "Common diffusion noise schedules and sample steps are
+    flawed", Table 2) starts at T-1 and keeps ``round(T - k T / N) - 1``: ddim10 -> 99, 199, ..., 999.
     """
+    if spacing not in SPACINGS:
+        raise ValueError(f"spacing must be one of {SPACINGS}, got {spacing!r}")
     if isinstance(steps, str):
         if not steps.startswith("ddim"):
             raise ValueError(f"steps must be an int or 'ddimN', got {steps!r}")
         n = int(steps[len("ddim") :])
+        if spacing == "trailing":
+            return _trailing(num_timesteps, n)
         for stride in range(1, num_timesteps):
             if len(range(0, num_timesteps, stride)) == n:
                 return list(range(0, num_timesteps, stride))
@@ -61,6 +75,8 @@ def space_timesteps(num_timesteps: int, steps: int | str) -> list[int]:
     n = int(steps)
     if not 1 <= n <= num_timesteps:
         raise ValueError(f"steps must lie in [1, {num_timesteps}], got {n}")
+    if spacing == "trailing":
+        return _trailing(num_timesteps, n)
     if n == num_timesteps:
         return list(range(num_timesteps))
     for stride in range(1, num_timesteps):
@@ -70,6 +86,15 @@ def space_timesteps(num_timesteps: int, steps: int | str) -> list[int]:
         return [0]
     frac = (num_timesteps - 1) / (n - 1)
     return sorted({int(round(k * frac)) for k in range(n)})
+
+
+def _trailing(num_timesteps: int, n: int) -> list[int]:
+    if not 1 <= n <= num_timesteps:
+        raise ValueError(f"steps must lie in [1, {num_timesteps}], got {n}")
+    kept = sorted({int(round(num_timesteps - k * num_timesteps / n)) - 1 for k in range(n)})
+    if len(kept) != n:  # pragma: no cover - distinct for every n <= T
+        raise ValueError(f"cannot create {n} distinct trailing steps from {num_timesteps}")
+    return kept
 
 
 def draw_noise(
@@ -166,14 +191,17 @@ class StepState:
 
 
 class DDIMScheduler:
-    """Respaced DDIM over a ``GaussianDiffusion`` (``num_steps``: int N or ``"ddimN"``)."""
+    """Respaced DDIM over a ``GaussianDiffusion`` (``num_steps``: int N or ``"ddimN"``; ``spacing``: see
+    :func:`space_timesteps`)."""
 
-    def __init__(self, diffusion: GaussianDiffusion, num_steps: int | str = 50, eta: float = 0.0):
+    def __init__(self, diffusion: GaussianDiffusion, num_steps: int | str = 50, eta: float = 0.0,
+                 spacing: str = "leading"):
         if eta < 0:
             raise ValueError(f"eta must be >= 0, got {eta}")
         self.diffusion = diffusion
         self.eta = float(eta)
-        kept = space_timesteps(diffusion.num_timesteps, num_steps)
+        self.spacing = spacing
+        kept = space_timesteps(diffusion.num_timesteps, num_steps, spacing)
         self.timesteps = torch.tensor(kept[::-1], dtype=torch.long)  # descending original t
         self.num_steps = len(kept)
         ab = diffusion.alphas_cumprod[self.timesteps.numpy()]
