@@ -38,6 +38,9 @@ def test_gait_eval_is_deterministic_and_reports_every_group():
     assert {"planted_share", "stance_slide", "skating_ratio", "bone_dev_p95"} <= set(a["ddim2"]["walk_seen"])
     assert "stand_low_stand" in a["ddim3"]["low"]
     assert "| ddim2 | walk_seen |" in format_table(a)
+    lead = gait_eval(prior, steps=(3,), samples=2, length=16, groups=groups, spacing="leading")
+    lead["ddim3"].pop("wall_s")
+    assert lead["ddim3"] != a["ddim3"]  # the spacing reaches the sampler
 
 
 def test_low_motion_measure():

@@ -72,8 +72,11 @@ def gait_eval(
     groups: dict[str, tuple[str, ...]] | None = None,
     seed: int = 0,
     batch: int = 32,
+    spacing: str | None = None,
 ) -> dict:
     """``{f"ddim{s}": {group: {measure: value}}}`` for every DDIM step count in ``steps``.
+
+    ``spacing``: the DDIM timestep spacing (None: the prior's own, ``MotionPrior.spacing``).
 
     Sample ``m`` of prompt ``p`` in a group uses seed ``seed + 1000 * p + m``, the same for every
     prior and step count. The low-motion group also reports :func:`low_motion_measures`.
@@ -91,7 +94,8 @@ def gait_eval(
             joints = []
             for a in range(0, len(ps), batch):
                 with torch.no_grad():
-                    x = prior.sample(ps[a : a + batch], length, seeds[a : a + batch], steps=int(s))
+                    x = prior.sample(ps[a : a + batch], length, seeds[a : a + batch], steps=int(s),
+                                     spacing=spacing)
                     joints.append(prior.to_joints(x).float().cpu().numpy())
             j = np.concatenate(joints).astype(np.float64)
             lens = np.full(len(j), length)
@@ -126,12 +130,14 @@ def main(argv=None) -> int:
     ap.add_argument("--samples", type=int, default=4, help="samples per prompt")
     ap.add_argument("--length", type=int, default=120)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--spacing", choices=("leading", "trailing"), default=None,
+                    help="DDIM timestep spacing (default: the prior's)")
     ap.add_argument("--json", default=None, help="also write the result here")
     args = ap.parse_args(argv)
     from .model import load_prior
 
     torch.set_num_threads(args.threads)
-    res = gait_eval(load_prior(args.prior), args.steps, args.samples, args.length)
+    res = gait_eval(load_prior(args.prior), args.steps, args.samples, args.length, spacing=args.spacing)
     print(format_table(res))
     if args.json:
         with open(args.json, "w") as f:
