@@ -1,7 +1,7 @@
-"""Join the gait curves of chained training runs into one figure (the model card's gait_curve_run10_11).
+"""Join the gait curves of chained training runs into one figure (the model card's gait_curve_run10_13).
 
     python benchmarks/gait_curve_join.py RUN_A/gait_curve.json RUN_B/gait_curve.json --names run10 run11 \
-        --out mic_sim/prior/checkpoints/gait_curve_run10_11.png [--label "run 11: + bone loss 500"]
+        --out mic_sim/prior/checkpoints/gait_curve_run10_13.png [--label r11 ...] [--offsets 0 8036 ...]
 
 Each later run continues an earlier one with ``--init-from``: its steps are shifted by the step its
 checkpoint's ``info["init_from"]["step"]`` records (or ``--offsets``), and a vertical line marks where it
