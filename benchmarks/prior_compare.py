@@ -2,6 +2,7 @@
 
     python benchmarks/prior_compare.py --data DATA_DIR --out FILE.json [--markdown FILE.md] PRIOR [PRIOR ...]
         [--names A B]
+    python benchmarks/prior_compare.py --speed-only PRIOR [PRIOR ...] [--names A B] [--repeats 5]
 
 For each prior, on the same ``--n`` test captions at their clips' lengths (seeds 0..n-1, DDIM 50, CFG 2.5):
 FID against the evaluator's real test statistics, Diversity, R-precision top 1/2/3 (batches of 32) and
@@ -102,18 +103,29 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("priors", nargs="+")
     ap.add_argument("--names", nargs="+", default=None)
-    ap.add_argument("--data", required=True)
+    ap.add_argument("--data", default=None, help="dataset folder (not needed with --speed-only)")
+    ap.add_argument("--speed-only", action="store_true",
+                    help="only the interleaved seconds per DDIM step (prints the JSON, --out optional)")
     ap.add_argument("--n", type=int, default=128)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--out", required=True, help="the JSON")
+    ap.add_argument("--out", default=None, help="the JSON (required unless --speed-only)")
     ap.add_argument("--markdown", default=None, help="also write the tables here")
     args = ap.parse_args(argv)
     names = args.names or args.priors
     if len(names) != len(args.priors):
         raise SystemExit("--names needs one name per prior")
+    if not args.speed_only and (not args.data or not args.out):
+        raise SystemExit("--data and --out are required (or --speed-only)")
     torch.set_num_threads(args.threads)
     priors = {n: load_prior(p) for n, p in zip(names, args.priors)}
+    if args.speed_only:
+        sp = {f"threads{t}": speed(priors, t, args.repeats) for t in (1, 2)}
+        print(json.dumps(sp, indent=1))
+        if args.out:
+            with open(args.out, "w") as f:
+                json.dump({"speed": sp, "priors": dict(zip(names, args.priors))}, f, indent=1)
+        return 0
     ev = load_evaluator()
     ds = MotionDataset(args.data, "test")
     rng = np.random.default_rng(0)
