@@ -16,9 +16,9 @@ import pytest
 from mic_sim.data.build import build_dataset
 from mic_sim.data.captions import LOWMOTION_PHASES, lowmotion_captions, lowmotion_phases, swap_left_right
 from mic_sim.data.process import MIN_FEATURE_ROWS, WINDOW, phase_spans, process_take
-from mic_sim.data.stitch import STITCHES
 from mic_sim.data.sources import load_deepmimic_joints
 from mic_sim.data.splits import split_for, split_of
+from mic_sim.data.stitch import STITCHES
 
 MOCAP = Path(__file__).parent / "fixtures" / "lowmotion_mocap"
 LOW = MOCAP / "lowmotion"

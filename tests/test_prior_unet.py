@@ -191,12 +191,16 @@ def _reference_forward(net: UNetDenoiser, x_t, t, text_emb, lengths):
     if net.hp_filter is not None:
         inv_sigma = 1.0 / net._sqrt_1mab[t].clamp_min(0.02)[:, None, None]
         out = out + (1.0 + net.hp_gain(t_emb)[:, None, :]) * inv_sigma * net.hp_filter(xm).transpose(1, 2)
+    if net.mix is not None:
+        inv_sigma = 1.0 / net._sqrt_1mab[t].clamp_min(0.02)[:, None, None]
+        out = out + (1.0 + net.mix_gain(t_emb)[:, None, :]) * inv_sigma * net.mix(xm.transpose(1, 2))
     assert cfg.parameterization == "skip"
     return net._sqrt_ab[t][:, None, None] * x_t + net._sqrt_1mab[t][:, None, None] * out
 
 
 def test_fast_layout_computes_the_reference_function():
-    net = _randomise(UNetDenoiser(DenoiserConfig(**{**SMALL, "temporal_conv": 5, "xt_highpass": 3})), seed=3)
+    net = _randomise(UNetDenoiser(DenoiserConfig(**{**SMALL, "temporal_conv": 5, "xt_highpass": 3,
+                                                     "xt_mix": True})), seed=3)
     g = torch.Generator().manual_seed(1)
     x = torch.randn(3, 37, 263, generator=g)
     t = torch.tensor([0, 400, 999])
@@ -207,3 +211,30 @@ def test_fast_layout_computes_the_reference_function():
         want = _reference_forward(net, x, t, emb, lengths)
     valid = (torch.arange(37)[None] < lengths[:, None])[..., None]
     torch.testing.assert_close(got * valid, want * valid, rtol=1e-4, atol=1e-4)
+
+
+def test_xt_mix_is_a_linear_map_across_channels_acting_on_x0():
+    """xt_mix: x̂0 gains mix(x_t) · √(1−ᾱ_t) / max(√(1−ᾱ_t), 0.02), a per-frame map across the 263 channels;
+    zero-initialised, so a model with it starts as the one without (and loads its weights)."""
+    torch.manual_seed(0)
+    plain = _randomise(UNetDenoiser(DenoiserConfig(**SMALL)))
+    mixed = UNetDenoiser(DenoiserConfig(**SMALL, xt_mix=True)).eval()
+    missing, unexpected = mixed.load_state_dict(plain.state_dict(), strict=False)
+    assert not unexpected
+    assert sorted(missing) == ["mix.bias", "mix.weight", "mix_gain.bias", "mix_gain.weight"]
+    x, emb, lengths = torch.randn(2, 24, 263), torch.randn(2, 16), torch.tensor([24, 24])
+    t = torch.tensor([40, 900])
+    with torch.no_grad():
+        torch.testing.assert_close(mixed(x, t, emb, None, lengths), plain(x, t, emb, None, lengths))
+        a = 0.01 * torch.randn(263, 263)
+        mixed.mix.weight.copy_(a)
+        diff = mixed(x, t, emb, None, lengths) - plain(x, t, emb, None, lengths)
+    # t = 40 and 900 have sqrt(1 - alpha_bar) >= 0.02: x0 moves by exactly A x_t at every frame
+    torch.testing.assert_close(diff, x @ a.T, atol=2e-5, rtol=1e-4)
+    # one frame's channels only: a change at frame 5 moves frame 5 of the map's term, no other frame
+    x2 = x.clone()
+    x2[:, 5] += 1.0
+    with torch.no_grad():
+        d2 = (mixed(x2, t, emb, None, lengths) - plain(x2, t, emb, None, lengths)) - diff
+    torch.testing.assert_close(d2[:, 5], torch.ones(2, 263) @ a.T, atol=2e-5, rtol=1e-4)
+    assert d2[:, :5].abs().max() < 1e-5 and d2[:, 6:].abs().max() < 1e-5

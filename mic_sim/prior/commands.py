@@ -42,6 +42,8 @@ def register(subparsers) -> None:
                    help="U-Net channels per level, full rate first (default 128 192 256)")
     t.add_argument("--unet-blocks", type=int, default=None, help="U-Net residual blocks per level (2)")
     t.add_argument("--unet-kernel", type=int, default=None, help="U-Net temporal kernel (default 5)")
+    t.add_argument("--xt-mix", action="store_true",
+                   help="U-Net: a per-frame linear map of x_t across channels into x0 (xt_mix)")
     t.add_argument("--xt-highpass", type=int, default=None,
                    help="U-Net: kernel of a direct x_t filter into x0 scaled by 1/sqrt(1-alpha_bar) (0 off)")
     t.add_argument("--unet-attn-layers", type=int, default=None,
@@ -178,6 +180,8 @@ def _train(args: argparse.Namespace) -> int:
         ]:
             if val is not None:
                 mdict[key] = val
+        if args.xt_mix:
+            mdict["xt_mix"] = True
         mdict["arch"] = args.arch
         if args.no_mask_frames:
             mdict["mask_frames"] = False

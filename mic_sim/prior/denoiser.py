@@ -76,6 +76,11 @@ class DenoiserConfig:
     # noise removes the noise's high-frequency part, a t-independent high-pass of x_t; through the head's
     # √(1−ᾱ_t) it needs weights of up to 50x, which run 11 never learned (identity for t <= 20). 0 = off.
     xt_highpass: int = 0
+    # U-Net only, with "skip": a per-frame linear map of x_t across its 263 channels into x̂0, scaled like
+    # xt_highpass (same weights at every t, gain 1 + Linear(t)). ric, rot6d and the local velocities encode
+    # one pose, so noise that breaks their agreement is removable even where a per-channel filter cannot
+    # beat the identity (reports/prior_bakeoff/README.md §5). False = off.
+    xt_mix: bool = False
 
     def __post_init__(self):
         if self.arch not in ("transformer", "unet"):

@@ -462,7 +462,7 @@ class Trainer:
             missing, unexpected = mod.load_state_dict(ckpt[key], strict=False)
             if unexpected or any(
                 not k.startswith(("temporal_in.", "temporal_out.", "skip_filter.", "skip_gain.", "hp_filter.",
-                                  "hp_gain."))
+                                  "hp_gain.", "mix.", "mix_gain."))
                 for k in missing
             ):
                 raise ValueError(

@@ -162,6 +162,11 @@ class UNetDenoiser(nn.Module):
             self.hp_filter = nn.Conv1d(cfg.nfeats, cfg.nfeats, kh, padding=kh // 2, groups=cfg.nfeats)
             self.hp_gain = nn.Linear(d, cfg.nfeats)
             zero_init(self.hp_filter, self.hp_gain)
+        self.mix = self.mix_gain = None
+        if cfg.parameterization == "skip" and cfg.xt_mix:
+            self.mix = nn.Linear(cfg.nfeats, cfg.nfeats)
+            self.mix_gain = nn.Linear(d, cfg.nfeats)
+            zero_init(self.mix, self.mix_gain)
         register_skip_buffers(self)
         self.levels = len(chans)
 
@@ -222,6 +227,10 @@ class UNetDenoiser(nn.Module):
             gain = 1.0 + self.hp_gain(t_emb)[:, None, :]
             inv_sigma = 1.0 / self._sqrt_1mab[t].clamp_min(0.02)[:, None, None]
             out = out + gain * inv_sigma * _conv(xm, self.hp_filter)
+        if self.mix is not None:
+            gain = 1.0 + self.mix_gain(t_emb)[:, None, :]
+            inv_sigma = 1.0 / self._sqrt_1mab[t].clamp_min(0.02)[:, None, None]
+            out = out + gain * inv_sigma * self.mix(xm)
         if cfg.parameterization == "skip":
             out = self._sqrt_ab[t][:, None, None] * x_t + self._sqrt_1mab[t][:, None, None] * out
         return out
