@@ -3,9 +3,10 @@
     python benchmarks/gait_curve_join.py RUN_A/gait_curve.json RUN_B/gait_curve.json --names run10 run11 \
         --out mic_sim/prior/checkpoints/gait_curve_run10_13.png [--label r11 ...] [--offsets 0 8036 ...]
 
-Each later run continues an earlier one with ``--init-from``: its steps are shifted by the step its
-checkpoint's ``info["init_from"]["step"]`` records (or ``--offsets``), and a vertical line marks where it
-starts. Writes the joined JSON beside the PNG (entries keep their run's name under ``run``).
+Each later run continues the previous one with ``--init-from``: its steps are shifted by the previous
+run's offset plus the step its checkpoint's ``info["init_from"]["step"]`` records (or ``--offsets``, needed
+when a run without a curve sits between two), and a vertical line marks where it starts. Writes the
+joined JSON beside the PNG (entries keep their run's name under ``run``).
 """
 
 from __future__ import annotations
@@ -41,9 +42,9 @@ def main(argv=None) -> int:
         import torch
 
         offsets = [0]
-        for c in args.curves[1:]:
+        for c in args.curves[1:]:  # each run starts where its parent (the previous curve) was at init_from
             ck = torch.load(Path(c).with_name("prior.pt"), map_location="cpu", weights_only=False)
-            offsets.append(int(ck["info"]["init_from"]["step"]))
+            offsets.append(offsets[-1] + int(ck["info"]["init_from"]["step"]))
     curves = [json.loads(Path(c).read_text()) for c in args.curves]
     joined = join(curves, args.names, offsets)
     labels = args.label or [f"{n} starts" for n in args.names[1:]]

@@ -223,14 +223,12 @@ class UNetDenoiser(nn.Module):
         if self.skip_filter is not None:
             gain = 1.0 + self.skip_gain(t_emb)[:, None, :]
             out = out + gain * _conv(xm, self.skip_filter)
+        # xt_highpass / xt_mix: divided by sqrt(1 - ab) so they act on x0 with the same weights at every t
+        inv_sigma = 1.0 / self._sqrt_1mab[t].clamp_min(0.02)[:, None, None]
         if self.hp_filter is not None:
-            gain = 1.0 + self.hp_gain(t_emb)[:, None, :]
-            inv_sigma = 1.0 / self._sqrt_1mab[t].clamp_min(0.02)[:, None, None]
-            out = out + gain * inv_sigma * _conv(xm, self.hp_filter)
+            out = out + (1.0 + self.hp_gain(t_emb)[:, None, :]) * inv_sigma * _conv(xm, self.hp_filter)
         if self.mix is not None:
-            gain = 1.0 + self.mix_gain(t_emb)[:, None, :]
-            inv_sigma = 1.0 / self._sqrt_1mab[t].clamp_min(0.02)[:, None, None]
-            out = out + gain * inv_sigma * self.mix(xm)
+            out = out + (1.0 + self.mix_gain(t_emb)[:, None, :]) * inv_sigma * self.mix(xm)
         if cfg.parameterization == "skip":
             out = self._sqrt_ab[t][:, None, None] * x_t + self._sqrt_1mab[t][:, None, None] * out
         return out
