@@ -41,6 +41,10 @@ def test_gait_eval_is_deterministic_and_reports_every_group():
     lead = gait_eval(prior, steps=(3,), samples=2, length=16, groups=groups, spacing="leading")
     lead["ddim3"].pop("wall_s")
     assert lead["ddim3"] != a["ddim3"]  # the spacing reaches the sampler
+    for kw in ({"guidance": 1.0}, {"eta": 1.0}):  # so do the CFG scale and DDIM's eta
+        other = gait_eval(prior, steps=(3,), samples=2, length=16, groups=groups, **kw)
+        other["ddim3"].pop("wall_s")
+        assert other["ddim3"] != a["ddim3"], kw
 
 
 def test_low_motion_measure():

@@ -73,10 +73,14 @@ def gait_eval(
     seed: int = 0,
     batch: int = 32,
     spacing: str | None = None,
+    guidance: float = 2.5,
+    eta: float = 0.0,
 ) -> dict:
     """``{f"ddim{s}": {group: {measure: value}}}`` for every DDIM step count in ``steps``.
 
     ``spacing``: the DDIM timestep spacing (None: the prior's own, ``MotionPrior.spacing``).
+    ``guidance`` (CFG scale) and ``eta`` (DDIM stochasticity) default to ``MotionPrior.sample``'s, which
+    the benchmark uses; they are here to sweep the sampler on the same prompts and seeds.
 
     Sample ``m`` of prompt ``p`` in a group uses seed ``seed + 1000 * p + m``, the same for every
     prior and step count. The low-motion group also reports :func:`low_motion_measures`.
@@ -95,7 +99,7 @@ def gait_eval(
             for a in range(0, len(ps), batch):
                 with torch.no_grad():
                     x = prior.sample(ps[a : a + batch], length, seeds[a : a + batch], steps=int(s),
-                                     spacing=spacing)
+                                     spacing=spacing, guidance=guidance, eta=eta)
                     joints.append(prior.to_joints(x).float().cpu().numpy())
             j = np.concatenate(joints).astype(np.float64)
             lens = np.full(len(j), length)
@@ -132,12 +136,15 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--spacing", choices=("leading", "trailing"), default=None,
                     help="DDIM timestep spacing (default: the prior's)")
+    ap.add_argument("--guidance", type=float, default=2.5, help="classifier-free guidance scale")
+    ap.add_argument("--eta", type=float, default=0.0, help="DDIM eta (0: deterministic)")
     ap.add_argument("--json", default=None, help="also write the result here")
     args = ap.parse_args(argv)
     from .model import load_prior
 
     torch.set_num_threads(args.threads)
-    res = gait_eval(load_prior(args.prior), args.steps, args.samples, args.length, spacing=args.spacing)
+    res = gait_eval(load_prior(args.prior), args.steps, args.samples, args.length, spacing=args.spacing,
+                    guidance=args.guidance, eta=args.eta)
     print(format_table(res))
     if args.json:
         with open(args.json, "w") as f:
