@@ -29,12 +29,14 @@ def table(out: Path) -> str:
         for sk, res in json.loads(f.read_text()).items():
             rows.append((int(sk[4:]), g, e, res))
     rows.sort(key=lambda r: r[:3])
-    head = "| DDIM | CFG | eta | " + " | ".join(f"{c} (seen / unseen)" for c in COLS) + " | low: below 0.5 m |"
+    head = ("| DDIM | CFG | eta | " + " | ".join(f"{c} (seen / unseen)" for c in COLS)
+            + " | low: below 0.5 m |")
     lines = [head, "|---|---|---|" + "---|" * (len(COLS) + 1)]
     for s, g, e, res in rows:
-        cells = [" / ".join(f"{res[gr][c]:.2f}" if c != "bone_dev_p95" else f"{res[gr][c]:.3f}" for gr in GROUPS)
-                 for c in COLS]
-        lines.append(f"| {s} | {g:g} | {e:g} | " + " | ".join(cells) + f" | {res['low']['head_below_0.5']:.2f} |")
+        fmt = {c: ".3f" if c == "bone_dev_p95" else ".2f" for c in COLS}
+        cells = [" / ".join(format(res[gr][c], fmt[c]) for gr in GROUPS) for c in COLS]
+        low = res["low"]["head_below_0.5"]
+        lines.append(f"| {s} | {g:g} | {e:g} | " + " | ".join(cells) + f" | {low:.2f} |")
     return "\n".join(lines)
 
 
@@ -70,9 +72,9 @@ def main(argv=None) -> int:
                 print(f"CFG {g:g}, eta {e:g}: done", flush=True)
     md = table(out)
     (out / "README.md").write_text(
-        "# Gait under sampler settings\n\nWritten by `python benchmarks/sampler_sweep.py`; every number is read "
-        "from the JSONs beside it (`mic_sim.prior.gait_eval`: 4 walking prompts seen in training and 4 unseen, "
-        "4 samples each, 120 rows, fixed seeds).\n\n" + md + "\n")
+        "# Gait under sampler settings\n\nWritten by `python benchmarks/sampler_sweep.py`; every number is "
+        "read from the JSONs beside it (`mic_sim.prior.gait_eval`: 4 walking prompts seen in training and 4 "
+        "unseen, 4 samples each, 120 rows, fixed seeds).\n\n" + md + "\n")
     print(md)
     return 0
 
