@@ -144,6 +144,38 @@ def test_keyboard_interrupt_keeps_finished_cells(tmp_path):
     assert not s2.interrupted and s2.skipped == 5 and s2.computed == 28
 
 
+def test_ctrl_c_inside_a_store_write_is_an_interrupt(tmp_path, monkeypatch):
+    """Ctrl-C while numpy's savez closes its zip surfaces as a ValueError whose context is the
+    KeyboardInterrupt (seen in CI): the run must still stop as interrupted, keep the finished cells and
+    store nothing of the cell being written."""
+    import numpy as np
+
+    calls = []
+    real = np.savez_compressed
+
+    def savez_interrupted(*a, **k):
+        calls.append(1)
+        if len(calls) == 4:
+            try:
+                raise KeyboardInterrupt
+            except KeyboardInterrupt:
+                raise ValueError("Can't close the ZIP file while there is an open writing handle on it.")  # noqa: B904 (implicit context, as zipfile raises it)
+        return real(*a, **k)
+
+    monkeypatch.setattr(np, "savez_compressed", savez_interrupted)
+    store = ResultStore(tmp_path / "r")
+    s = run_bench(small(), fakes.bench_cell, store, executor="serial", progress=False)
+    assert s.interrupted and s.computed == 3
+    assert len(list(store.cells_dir.glob("*.json"))) == 3
+    monkeypatch.setattr(np, "savez_compressed", real)
+    s2 = run_bench(small(), fakes.bench_cell, store, executor="serial", progress=False)
+    assert not s2.interrupted and s2.skipped == 3 and s2.computed == 30
+    # any other error still propagates
+    monkeypatch.setattr(np, "savez_compressed", lambda *a, **k: (_ for _ in ()).throw(ValueError("disk")))
+    with pytest.raises(ValueError, match="disk"):
+        run_bench(small(), fakes.bench_cell, tmp_path / "r2", executor="serial", progress=False)
+
+
 def test_deterministic_across_worker_counts(tmp_path):
     cfg = small(samples=2)
     run_bench(cfg, fakes.bench_cell, tmp_path / "serial", executor=SerialExecutor(), progress=False)

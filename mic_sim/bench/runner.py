@@ -166,6 +166,14 @@ def run_bench(
                     ) from None
     except KeyboardInterrupt:
         interrupted = True
+    except Exception as err:
+        # Ctrl-C inside a library's cleanup can surface as another error whose context is the
+        # KeyboardInterrupt (zipfile closing the npz being serialised raises ValueError): still an
+        # interrupt. Nothing half-written is stored: a cell's files are written atomically after it is
+        # serialised in memory.
+        if not caused_by_interrupt(err):
+            raise
+        interrupted = True
     finally:
         bar.close()
         if own_executor or interrupted:
@@ -188,6 +196,17 @@ def run_bench(
         keys = {c.key for c in cells}
         summary.stored = len(keys & store.done_keys())
     return summary
+
+
+def caused_by_interrupt(err: BaseException) -> bool:
+    """Whether a KeyboardInterrupt is in ``err``'s chain of causes and contexts."""
+    seen = set()
+    while err is not None and id(err) not in seen:
+        if isinstance(err, KeyboardInterrupt):
+            return True
+        seen.add(id(err))
+        err = err.__cause__ or err.__context__
+    return False
 
 
 def next_wave(cells, status: dict[str, str | None]) -> tuple[list[Cell], list[tuple[Cell, str]]]:
