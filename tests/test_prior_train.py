@@ -91,6 +91,30 @@ def test_resume_is_bit_identical(tmp_path):
         assert (tmp_path / "full" / name).exists()
 
 
+def test_init_from_an_exported_prior_seeds_model_and_ema(tmp_path):
+    """A new machine has only the shipped prior (fp16 EMA weights), not the run's last.pt: init_from
+    takes it, both the model and the EMA start at its weights, and another model config is refused."""
+    cfg = TrainConfig(steps=2, batch=4, ckpt_every=100, bucket=2, warmup=1, model=dict(TINY),
+                      text_encoder="hash-8")
+    src = Trainer(cfg, tiny_data(), tmp_path / "src", None)
+    src.run(progress=False)
+    exported = src.prior().state(half=True)["state_dict"]
+    warm = Trainer(TrainConfig(**{**cfg.__dict__, "seed": 3}), tiny_data(), tmp_path / "warm", None)
+    assert not torch.equal(warm.ema.state_dict()["embed_text.weight"], exported["embed_text.weight"].float())
+    warm.init_from(tmp_path / "src" / "prior.pt")
+    for mod in (warm.model, warm.ema):
+        for k, v in mod.state_dict().items():
+            torch.testing.assert_close(v, exported[k].float(), rtol=0, atol=0)
+    assert warm.info["init_from"]["step"] == 2 and warm.info["init_from"]["weights"].startswith("exported")
+    warm.run(progress=False)  # trains on from there
+    wider = TrainConfig(**{**cfg.__dict__, "model": {**TINY, "latent_dim": 32}})
+    with pytest.raises(ValueError, match="another model config"):
+        Trainer(wider, tiny_data(), tmp_path / "wide", None).init_from(tmp_path / "src" / "prior.pt")
+    torch.save({"junk": 1}, tmp_path / "junk.pt")
+    with pytest.raises(ValueError, match="neither"):
+        warm.init_from(tmp_path / "junk.pt")
+
+
 def test_loss_decreases_on_a_tiny_problem(tmp_path):
     """Overfit 2 clips: the masked x0 loss must fall well below its initial value."""
     rng = np.random.default_rng(0)

@@ -75,7 +75,9 @@ def register(subparsers) -> None:
     t.add_argument("--bone-weight", type=float, default=0.0,
                    help="weight of the bone-length loss on decoded joints, per m^2 (default 0; a 3 cm error "
                         "is 9e-4 m^2)")
-    t.add_argument("--init-from", default=None, help="warm start from another run's last.pt (weights only)")
+    t.add_argument("--init-from", default=None,
+                   help="warm start from another run's last.pt, or from an exported prior such as the "
+                        "shipped default.pt (weights only)")
     t.add_argument("--warmup", type=int, default=None, help="LR warm-up steps (default 200)")
     t.add_argument("--text-encoder", default="minilm", help="'minilm' or 'hash-<dim>'")
     t.add_argument("--ckpt-every", type=int, default=None, help="steps between checkpoints (default 200)")

@@ -453,13 +453,36 @@ class Trainer:
 
     def init_from(self, path) -> None:
         """Warm start: copy model and EMA weights of another training checkpoint (same shapes); the
-        optimiser, step and loss history start fresh."""
+        optimiser, step and loss history start fresh.
+
+        ``path`` may also be an exported prior (``prior.pt``, the shipped ``default.pt``): its EMA
+        weights (fp16 when exported with ``half=True``) seed both the model and the EMA. This is how a
+        new machine, or a user, continues training without the run's ``last.pt``; the fp16 rounding
+        (relative 5e-4) is far below one Adam step at the learning rates we use."""
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
-        if ckpt.get("kind") != "mic_sim.prior/train-v1":
-            raise ValueError(f"{path} is not a training checkpoint")
+        if ckpt.get("kind") == "mic_sim.prior/train-v1":
+            sources = {"model": ckpt["model"], "ema": ckpt["ema"]}
+            step, model_cfg, weights = int(ckpt["step"]), ckpt["train_config"]["model"], "training checkpoint"
+        elif ckpt.get("format") == "mic_sim.prior/v1":
+            if DenoiserConfig.from_dict(ckpt["config"]) != self.ema.config:
+                raise ValueError(
+                    f"init_from: {path} is a prior with another model config ({ckpt['config']}); "
+                    "pass the same --arch/width options it was trained with"
+                )
+            if ckpt["text_encoder"]["name"] != self.text_encoder.name:
+                raise ValueError(
+                    f"init_from: {path} was trained with text encoder {ckpt['text_encoder']['name']!r}, "
+                    f"this run uses {self.text_encoder.name!r}"
+                )
+            state = {k: v.float() for k, v in ckpt["state_dict"].items()}
+            sources = {"model": state, "ema": state}
+            step, model_cfg = int(ckpt.get("info", {}).get("steps", 0)), ckpt["config"]
+            weights = "exported prior (EMA weights)"
+        else:
+            raise ValueError(f"{path} is neither a training checkpoint nor an exported prior")
         # strict=False only for modules the new config adds (zero-initialised temporal convs)
         for mod, key in ((self.model, "model"), (self.ema, "ema")):
-            missing, unexpected = mod.load_state_dict(ckpt[key], strict=False)
+            missing, unexpected = mod.load_state_dict(sources[key], strict=False)
             if unexpected or any(
                 not k.startswith(("temporal_in.", "temporal_out.", "skip_filter.", "skip_gain.", "hp_filter.",
                                   "hp_gain.", "mix.", "mix_gain."))
@@ -470,8 +493,9 @@ class Trainer:
                 )
         self.info["init_from"] = {
             "path": Path(path).name,  # no machine paths in a shipped checkpoint
-            "step": int(ckpt["step"]),
-            "model": ckpt["train_config"]["model"],
+            "step": step,
+            "model": model_cfg,
+            "weights": weights,
         }
 
     # -- loop ---------------------------------------------------------------------------------
