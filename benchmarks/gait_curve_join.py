@@ -1,7 +1,7 @@
-"""Join the gait curves of chained training runs into one figure (the model card's gait_curve_run10_15).
+"""Join the gait curves of chained training runs into one figure (the model card's gait_curve_run10_16).
 
     python benchmarks/gait_curve_join.py RUN_A/gait_curve.json RUN_B/gait_curve.json --names run10 run11 \
-        --out mic_sim/prior/checkpoints/gait_curve_run10_15.png [--label r11 ...] [--offsets 0 8036 ...]
+        --out mic_sim/prior/checkpoints/gait_curve_run10_16.png [--label r11 ...] [--offsets 0 8036 ...]
 
 Each later run continues the previous one with ``--init-from``: its steps are shifted by the previous
 run's offset plus the step its checkpoint's ``info["init_from"]["step"]`` records (or ``--offsets``, needed

@@ -334,17 +334,18 @@ def test_inference_skips_the_fused_attention_path_and_leaves_the_global_flag_alo
     torch.testing.assert_close(out * valid, grad_out.detach() * valid, atol=1e-5, rtol=1e-5)
 
 
-def test_shipped_checkpoints_load_and_default_is_run15(monkeypatch):
-    """default.pt is run 15 (run 13's U-Net plus the x_t cross-channel path, runs 14 and 15 trained on,
-    on the data with the stitched stand -> floor -> stand clips); prior_run13.pt (the default until
-    2026-12-17 09:00), prior_run11.pt (until 05:30), prior_run7.pt and prior_run9.pt (the transformer with
-    geometric weights 1 / 0.5 and 10 / 5) stay (MODEL_CARD.md, "Which checkpoint"). All sample finite
-    motions."""
+def test_shipped_checkpoints_load_and_default_is_run16(monkeypatch):
+    """default.pt is run 16 (run 15 trained on for 2,500 steps from the shipped file: run 13's U-Net plus the
+    x_t cross-channel path, on the data with the stitched stand -> floor -> stand clips); prior_run15.pt (the
+    default until 2026-12-17 12:00), prior_run13.pt (until 09:00; the committed bench reports), prior_run11.pt
+    (until 05:30), prior_run7.pt and prior_run9.pt (the transformer with geometric weights 1 / 0.5 and 10 / 5)
+    stay (MODEL_CARD.md, "Which checkpoint"). All sample finite motions."""
     from mic_sim.prior.model import default_checkpoint_path
 
     monkeypatch.delenv("MIC_SIM_PRIOR", raising=False)
     enc = HashTextEncoder(384)
     default = load_prior(text_encoder=enc)
+    run15 = load_prior(default_checkpoint_path().with_name("prior_run15.pt"), text_encoder=enc)
     run13 = load_prior(default_checkpoint_path().with_name("prior_run13.pt"), text_encoder=enc)
     run11 = load_prior(default_checkpoint_path().with_name("prior_run11.pt"), text_encoder=enc)
     run7 = load_prior(default_checkpoint_path().with_name("prior_run7.pt"), text_encoder=enc)
@@ -352,17 +353,22 @@ def test_shipped_checkpoints_load_and_default_is_run15(monkeypatch):
     assert default.config.arch == run13.config.arch == run11.config.arch == "unet"
     assert run7.config.arch == "transformer"
     assert default.config.xt_highpass == run13.config.xt_highpass == 5 and run11.config.xt_highpass == 0
-    assert default.config.xt_mix and not run13.config.xt_mix
+    assert default.config == run15.config and default.config.xt_mix and not run13.config.xt_mix
     assert run7.config == run9.config
-    tc15, tc13, tc11, tc7, tc9 = (p.info["train_config"] for p in (default, run13, run11, run7, run9))
-    for tc in (tc15, tc13, tc11):
+    priors = (default, run15, run13, run11, run7, run9)
+    tc16, tc15, tc13, tc11, tc7, tc9 = (p.info["train_config"] for p in priors)
+    for tc in (tc16, tc15, tc13, tc11):
         assert (tc["foot_contact_weight"], tc["velocity_weight"], tc["bone_weight"]) == (1.0, 0.5, 500.0)
         assert tc["emphasis"] == {"root": 3.0, "ric": 3.0}
     assert default.info["data_dir"] == run13.info["data_dir"] == "mic_data3"
-    assert default.info["init_from"]["step"] == 1531 and run13.info["init_from"]["step"] == 800
+    assert default.info["init_from"] | {"model": None} == {
+        "path": "default.pt", "step": 5345, "model": None, "weights": "exported prior (EMA weights)"
+    }  # run 16 started from the shipped run 15 (this machine had lost run 15's last.pt)
+    assert run15.info["init_from"]["step"] == 1531 and run13.info["init_from"]["step"] == 800
+    assert (default.info["steps"], run15.info["steps"]) == (2500, 5345)
     assert (tc7["foot_contact_weight"], tc7["velocity_weight"]) == (1.0, 0.5)
     assert (tc9["foot_contact_weight"], tc9["velocity_weight"]) == (10.0, 5.0)
-    for prior in (default, run13, run11, run7, run9):
+    for prior in priors:
         x = prior.sample(["a person walks forward."], [40], [0], steps=4)
         assert torch.isfinite(x).all()
         assert prior.spacing == "trailing"  # our priors' DDIM timestep spacing (sampler.space_timesteps)

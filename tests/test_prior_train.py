@@ -107,6 +107,10 @@ def test_init_from_an_exported_prior_seeds_model_and_ema(tmp_path):
             torch.testing.assert_close(v, exported[k].float(), rtol=0, atol=0)
     assert warm.info["init_from"]["step"] == 2 and warm.info["init_from"]["weights"].startswith("exported")
     warm.run(progress=False)  # trains on from there
+    resumed = Trainer(TrainConfig(**{**cfg.__dict__, "seed": 3}), tiny_data(), tmp_path / "warm", None)
+    resumed.load()  # a resumed run keeps where its warm start came from
+    assert resumed.info["init_from"] == warm.info["init_from"]
+    assert resumed.prior().info["init_from"]["path"] == "prior.pt"
     wider = TrainConfig(**{**cfg.__dict__, "model": {**TINY, "latent_dim": 32}})
     with pytest.raises(ValueError, match="another model config"):
         Trainer(wider, tiny_data(), tmp_path / "wide", None).init_from(tmp_path / "src" / "prior.pt")

@@ -450,6 +450,10 @@ class Trainer:
         self.opt.load_state_dict(ckpt["opt"])
         self.step, self.elapsed, self.rows = int(ckpt["step"]), float(ckpt["elapsed"]), list(ckpt["rows"])
         self.curve = list(ckpt.get("curve", []))
+        # the warm start's provenance lives in info, which the command rebuilds on resume: keep it
+        saved_init = ckpt.get("prior", {}).get("info", {}).get("init_from")
+        if saved_init is not None:
+            self.info.setdefault("init_from", saved_init)
 
     def init_from(self, path) -> None:
         """Warm start: copy model and EMA weights of another training checkpoint (same shapes); the
