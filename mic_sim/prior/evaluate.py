@@ -95,17 +95,9 @@ def _sample_joints(prior: MotionPrior, prompts, lengths, seeds, steps, batch=16)
     return np.concatenate(out), time.time() - t0
 
 
-def evaluate(
-    prior: MotionPrior,
-    data_dir,
-    n: int = 64,
-    steps: int = 50,
-    seed: int = 0,
-    out_dir=None,
-    text_samples: int = 16,
-    speed_check: bool = True,
-    simulate: bool = True,
-) -> dict:
+def test_selection(data_dir, n: int = 64, seed: int = 0):
+    """The evaluation's test clips: ``(prompts, lengths, real joints (N, T, 22, 3))`` drawn with ``seed``
+    (one caption each, lengths capped at 196); shared with the benchmarks that must see the same set."""
     from mic_sim.motion.features import decode
 
     try:
@@ -121,8 +113,23 @@ def evaluate(
     real = np.zeros((len(clips), lengths.max(), 22, 3), np.float32)
     for k, c in enumerate(clips):
         real[k, : lengths[k]] = decode(c.features[: lengths[k]].astype(np.float64))
-    gen, wall = _sample_joints(prior, prompts, list(lengths), [seed + k for k in range(len(clips))], steps)
-    res: dict = {"n": len(clips), "steps": steps, "guidance": 2.5, "sampling_wall_s": round(wall, 1)}
+    return prompts, lengths, real
+
+
+def evaluate(
+    prior: MotionPrior,
+    data_dir,
+    n: int = 64,
+    steps: int = 50,
+    seed: int = 0,
+    out_dir=None,
+    text_samples: int = 16,
+    speed_check: bool = True,
+    simulate: bool = True,
+) -> dict:
+    prompts, lengths, real = test_selection(data_dir, n, seed)
+    gen, wall = _sample_joints(prior, prompts, list(lengths), [seed + k for k in range(len(prompts))], steps)
+    res: dict = {"n": len(prompts), "steps": steps, "guidance": 2.5, "sampling_wall_s": round(wall, 1)}
     res["real"] = {**_metrics(real, lengths), **motion_stats(real, lengths)}
     res["generated"] = {**_metrics(gen, lengths), **motion_stats(gen, lengths)}
     if simulate:
@@ -184,7 +191,7 @@ def evaluate(
             ("hands", hands, "a person raises both hands."),
         ]:
             plot_motion(arr[0], out / f"{name}.png", title=text)
-        for k in range(min(4, len(clips))):
+        for k in range(min(4, len(prompts))):
             plot_motion(gen[k, : lengths[k]], out / f"test{k}_gen.png", title=f"generated: {prompts[k]}")
             plot_motion(real[k, : lengths[k]], out / f"test{k}_real.png", title=f"real: {prompts[k]}")
     return res
