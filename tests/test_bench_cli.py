@@ -145,3 +145,14 @@ def test_the_portable_fallback_alone_stops_an_orphan(tmp_path):
     proc = subprocess.Popen([sys.executable, str(script), str(pids)], env=env, start_new_session=True,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     _kill_parent_and_wait(proc, pids, 1)
+
+
+def test_tox_bench_does_not_force_the_reports_folder():
+    """`tox -e bench -- --quick` must write reports/quick/, as the README says: an `--out reports` in tox.ini
+    would win over --quick and overwrite the committed full-run reports (it did until session 12)."""
+    import configparser
+
+    ini = configparser.ConfigParser(interpolation=None)
+    ini.read(Path(__file__).parents[1] / "tox.ini")
+    command = ini["testenv:bench"]["commands"]
+    assert "bench run" in command and "--out" not in command and "--reports" not in command
