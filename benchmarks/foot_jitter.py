@@ -37,11 +37,13 @@ def _foot_measures(joints: np.ndarray, lengths: np.ndarray) -> dict:
     d = p[:, 1:] - p[:, :-1]  # (N, T-1, F, 2)
     step = np.linalg.norm(d, axis=-1)  # (N, T-1, F)
     k = 2  # 5 transitions centred on each
-    straight = np.full(step.shape, np.nan)
-    for i in range(k, t - 1 - k):
-        net = np.linalg.norm(d[:, i - k : i + k + 1].sum(axis=1), axis=-1)
-        path = step[:, i - k : i + k + 1].sum(axis=1)
-        straight[:, i] = net / np.maximum(path, 1e-9)
+    straight = np.full(step.shape, np.nan)  # undefined where the window leaves the motion
+    if t - 1 > 2 * k:
+        cd = np.concatenate([np.zeros_like(d[:, :1]), d.cumsum(axis=1)], axis=1)
+        cs = np.concatenate([np.zeros_like(step[:, :1]), step.cumsum(axis=1)], axis=1)
+        w = 2 * k + 1  # window sums over transitions i-k .. i+k
+        net = np.linalg.norm(cd[:, w:] - cd[:, :-w], axis=-1)
+        straight[:, k : t - 1 - k] = net / np.maximum(cs[:, w:] - cs[:, :-w], 1e-9)
     low = joints[:, :, list(FEET), 1] < SKATE_HEIGHT  # (N, T, F)
     low_pair = low[:, :-1] & low[:, 1:]
     # per transition: the straightness of the fastest low foot (the one that trips the flag)

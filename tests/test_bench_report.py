@@ -269,14 +269,9 @@ def test_compare_reports_pairs_rows_and_lists_unmatched(tmp_path):
 
 
 def _benchmark_script(name: str):
-    """Import ``benchmarks/NAME.py`` (scripts, not a package)."""
-    import importlib.util
+    from _scripts import benchmark_script
 
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / f"{name}.py"
-    spec = importlib.util.spec_from_file_location(name, path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return benchmark_script(name)
 
 
 def test_hsi2_data_support_finds_the_lowest_dip_between_standing_frames(tmp_path, capsys):

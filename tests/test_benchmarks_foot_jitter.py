@@ -2,18 +2,8 @@
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
-
-
-def _module():
-    path = Path(__file__).parents[1] / "benchmarks" / "foot_jitter.py"
-    spec = importlib.util.spec_from_file_location("foot_jitter", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+from _scripts import benchmark_script
 
 
 def _motion(feet_xz: np.ndarray, root_speed: float) -> np.ndarray:
@@ -32,7 +22,7 @@ def test_glide_jitter_and_still_feet_are_told_apart():
     from mic_sim.motion.skeleton import FEET
 
     assert set(FEET) <= {7, 8, 10, 11}
-    mod = _module()
+    mod = benchmark_script("foot_jitter")
     t = 40
     glide = np.stack([np.zeros(t), 0.05 * np.arange(t)], -1)  # 1 m/s straight drag
     jitter = np.stack([np.zeros(t), 0.04 * (np.arange(t) % 2)], -1)  # 4 cm back and forth each frame

@@ -2,19 +2,14 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
-from pathlib import Path
 
+from _scripts import benchmark_script
 from test_prior_gait_eval import _tiny_prior
 
 
 def _module():
-    path = Path(__file__).parents[1] / "benchmarks" / "sampler_sweep.py"
-    spec = importlib.util.spec_from_file_location("sampler_sweep", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return benchmark_script("sampler_sweep")
 
 
 def test_sampler_sweep_runs_each_setting_once_and_tabulates(tmp_path, monkeypatch):

@@ -4,7 +4,6 @@ split, the build on the cut-down fixtures (tests/fixtures/lowmotion_mocap) and H
 ``test_archive_build`` reads the whole archive from ``$MIC_SIM_MOCAP`` and is skipped without it.
 """
 
-import importlib.util
 import json
 import os
 import shutil
@@ -116,10 +115,9 @@ def test_build_lowmotion_fixtures(built):
 
 
 def test_hsi2_data_support_sees_the_roll(built, capsys):
-    path = Path(__file__).parents[1] / "benchmarks" / "hsi2_data_support.py"
-    spec = importlib.util.spec_from_file_location("hsi2_data_support", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    from _scripts import benchmark_script
+
+    mod = benchmark_script("hsi2_data_support")
     assert mod.main(["--data", str(built)]) == 0
     out = capsys.readouterr().out
     assert "clips that go from head > 1.5 m to < 0.5 m and back up: 1" in out
